@@ -1,0 +1,91 @@
+"""Planar geometry of the column: the manway rectangle and its frame.
+
+Conventions: positions in metres in the world frame, x forward from the robot's start, z up;
+yaw in radians about +z. The manway's ``size_x`` is its side along its own x axis (the paper's
+d_w = 0.381 m, the walking direction of the experiment) and ``size_y`` the side along its y axis
+(d_h = 0.56 m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from manway.errors import GeometryError
+
+__all__ = ["Manway", "rotation_2d"]
+
+#: The paper's manway: 15 in (0.381 m) along the walking direction, 22 in (0.56 m) across it.
+MANWAY_SIZE_X_M = 0.381
+MANWAY_SIZE_Y_M = 0.56
+#: The paper's spacing between trays, 18 in.
+TRAY_SPACING_M = 0.458
+
+
+def rotation_2d(yaw: float) -> np.ndarray:
+    """Rotation matrix R(yaw) in SO(2), mapping a vector in a rotated frame to the world frame."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass(frozen=True)
+class Manway:
+    """The rectangular hole in a tray, seen from above.
+
+    Attributes:
+        center: (x, y) of the rectangle's centre in the world frame, m.
+        size_x: side along the manway's own x axis, m (paper: d_w).
+        size_y: side along the manway's own y axis, m (paper: d_h).
+        yaw: rotation of the manway's x axis from the world x axis, rad.
+    """
+
+    center: tuple[float, float] = (0.5, 0.0)
+    size_x: float = MANWAY_SIZE_X_M
+    size_y: float = MANWAY_SIZE_Y_M
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        center = tuple(float(c) for c in np.asarray(self.center, dtype=float).ravel())
+        if len(center) != 2 or not all(math.isfinite(c) for c in center):
+            raise GeometryError(f"manway.center must be two finite numbers. Got {self.center!r}")
+        object.__setattr__(self, "center", center)
+        for name in ("size_x", "size_y"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise GeometryError(f"manway.{name} must be a positive length in m. Got {value!r}")
+        if not math.isfinite(self.yaw):
+            raise GeometryError(f"manway.yaw must be finite. Got {self.yaw!r}")
+
+    @property
+    def center_array(self) -> np.ndarray:
+        """Centre as a (2,) array, m, world frame."""
+        return np.asarray(self.center, dtype=float)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """R(yaw): manway frame -> world frame."""
+        return rotation_2d(self.yaw)
+
+    def vertices(self) -> np.ndarray:
+        """The four corners v_1..v_4 (4, 2), counter-clockwise, starting at (-x, -y) in the
+        manway frame; consecutive vertices share an edge, as the paper's hull(V) needs."""
+        hx, hy = 0.5 * self.size_x, 0.5 * self.size_y
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        return self.center_array + local @ self.rotation.T
+
+    def to_local(self, p_world: np.ndarray) -> np.ndarray:
+        """World (..., 2) points expressed in the manway frame."""
+        return (np.asarray(p_world, dtype=float) - self.center_array) @ self.rotation
+
+    def to_world(self, p_local: np.ndarray) -> np.ndarray:
+        """Manway-frame (..., 2) points expressed in the world frame."""
+        return self.center_array + np.asarray(p_local, dtype=float) @ self.rotation.T
+
+    def contains(self, p_world: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """True where a world point lies in the rectangle grown by ``margin`` (m) on every side."""
+        local = np.abs(self.to_local(p_world))
+        return (local[..., 0] <= 0.5 * self.size_x + margin) & (
+            local[..., 1] <= 0.5 * self.size_y + margin
+        )

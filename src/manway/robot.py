@@ -1,0 +1,112 @@
+"""The controller's model: Pinocchio loaded from the one MJCF, with named frames and limits.
+
+Limits are read from the same file: joint ranges (Pinocchio parses them), torque limits from the
+actuators' force ranges and velocity limits from the ``velocity_limit`` custom numeric (MJCF has
+no joint velocity limit attribute).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from manway.robot_description import (
+    ARM_JOINTS,
+    FEET,
+    FOOT_SITES,
+    LEG_JOINTS,
+    MJCF_PATH,
+    ROLLER_SITES,
+)
+
+__all__ = ["RobotModel"]
+
+ACTUATED_JOINTS: tuple[str, ...] = LEG_JOINTS + ARM_JOINTS
+
+
+@dataclass(frozen=True)
+class _Limits:
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class RobotModel:
+    """Pinocchio model + data of the A1 with roller arm.
+
+    Attributes:
+        model, data: Pinocchio objects (q in Pinocchio's order, see manway.conventions).
+        foot_frames: frame ids of the foot sites, in FEET order (FR, FL, RR, RL).
+        roller_frames: frame ids of the roller contact sites.
+        actuated_joints: names of the 17 actuated joints, legs then arm.
+        limits: actuated-joint position range, velocity limit and effort limit (SI units).
+    """
+
+    def __init__(self, mjcf_path: Path | str = MJCF_PATH) -> None:
+        self.mjcf_path = Path(mjcf_path)
+        self.model: pin.Model = pin.buildModelFromMJCF(str(self.mjcf_path))
+        self.data: pin.Data = self.model.createData()
+        self.feet = FEET
+        self.foot_frames = tuple(self.model.getFrameId(name) for name in FOOT_SITES)
+        self.roller_frames = tuple(self.model.getFrameId(name) for name in ROLLER_SITES)
+        self.actuated_joints = ACTUATED_JOINTS
+        self.limits = self._read_limits()
+        ids = [self.model.getJointId(n) for n in ACTUATED_JOINTS]
+        self.actuated_v_index = np.array([self.model.joints[i].idx_v for i in ids])
+        self.actuated_q_index = np.array([self.model.joints[i].idx_q for i in ids])
+
+    def _read_limits(self) -> _Limits:
+        mj = mujoco.MjModel.from_xml_path(str(self.mjcf_path))
+        effort = np.array([mj.actuator(n).forcerange[1] for n in ACTUATED_JOINTS])
+        velocity = np.array(mj.numeric("velocity_limit").data)
+        q_lower = np.array([mj.joint(n).range[0] for n in ACTUATED_JOINTS])
+        q_upper = np.array([mj.joint(n).range[1] for n in ACTUATED_JOINTS])
+        return _Limits(q_lower=q_lower, q_upper=q_upper, velocity=velocity, effort=effort)
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @cached_property
+    def total_mass(self) -> float:
+        """Total mass, kg."""
+        return float(pin.computeTotalMass(self.model))
+
+    @cached_property
+    def standing_q(self) -> np.ndarray:
+        """The MJCF's ``standing`` keyframe in Pinocchio order."""
+        from manway.conventions import q_mj_to_pin
+
+        mj = mujoco.MjModel.from_xml_path(str(self.mjcf_path))
+        return q_mj_to_pin(mj.key("standing").qpos.copy())
+
+    def forward(self, q: np.ndarray, v: np.ndarray | None = None) -> None:
+        """Kinematics (and velocities) and frame placements for q, v into ``self.data``."""
+        if v is None:
+            pin.forwardKinematics(self.model, self.data, q)
+        else:
+            pin.forwardKinematics(self.model, self.data, q, v)
+        pin.updateFramePlacements(self.model, self.data)
+
+    def foot_positions(self, q: np.ndarray) -> np.ndarray:
+        """World positions of the foot-sphere centres, (4, 3), FEET order."""
+        self.forward(q)
+        return np.array([self.data.oMf[f].translation for f in self.foot_frames])
+
+    def frame_jacobian(self, q: np.ndarray, frame_id: int) -> np.ndarray:
+        """(6, nv) Jacobian of a frame, LOCAL_WORLD_ALIGNED (linear rows first), Pinocchio v."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        return pin.getFrameJacobian(
+            self.model, self.data, frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )

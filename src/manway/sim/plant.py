@@ -1,0 +1,144 @@
+"""MuJoCo as the plant: it takes a MotorCommand and returns a RobotState, nothing else.
+
+The motor drivers' law ``tau + kp (q - q_meas) + kd (dq - dq_meas)``, saturated at each motor's
+limit, is evaluated by MuJoCo itself at every physics step: each actuator is a ``general``
+actuator with gain 1 and affine bias, so with ``ctrl = tau + kp q + kd dq``,
+``biasprm = (0, -kp, -kd)`` its force is exactly that law, and ``forcerange`` clamps it. The
+implicit-in-velocity integrator also treats the kd term implicitly, as a stiff driver needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from manway.conventions import q_mj_to_pin, q_pin_to_mj, v_mj_to_pin, v_pin_to_mj
+from manway.errors import ConfigError
+from manway.robot import ACTUATED_JOINTS
+from manway.types import Contact, MotorCommand, RobotState
+from manway.world import ColumnConfig, build_scene
+
+__all__ = ["MuJoCoPlant", "PlantConfig"]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """control_dt_s: period of MotorCommands (1 kHz); substeps: physics steps per command
+    (8 -> 8 kHz, the drivers' rate); the model's own timestep is set to control_dt / substeps."""
+
+    control_dt_s: float = 0.001
+    substeps: int = 8
+
+    def __post_init__(self) -> None:
+        if not (self.control_dt_s > 0.0 and np.isfinite(self.control_dt_s)):
+            raise ConfigError(f"plant.control_dt_s must be > 0. Got {self.control_dt_s!r}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ConfigError(f"plant.substeps must be an integer >= 1. Got {self.substeps!r}")
+
+
+class MuJoCoPlant:
+    """The simulated robot in its column.
+
+    Args:
+        model: a compiled scene (default: :func:`manway.world.build_scene` of ``column``).
+        column: the column the default scene is built from; also gives the start pose.
+        config: rates.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel | None = None,
+        column: ColumnConfig = ColumnConfig(),
+        config: PlantConfig = PlantConfig(),
+    ) -> None:
+        self.column = column
+        self.config = config
+        self.model = build_scene(column) if model is None else model
+        self.model.opt.timestep = config.control_dt_s / config.substeps
+        self.data = mujoco.MjData(self.model)
+        self.actuator_ids = np.array([self.model.actuator(n).id for n in ACTUATED_JOINTS])
+        self.effort_limit = self.model.actuator_forcerange[self.actuator_ids, 1].copy()
+        self.nu = len(ACTUATED_JOINTS)
+        self._trunk_body = self.model.body("trunk").id
+        self.reset()
+
+    def reset(self, keyframe: str = "standing", q: np.ndarray | None = None) -> RobotState:
+        """Start from a keyframe placed at the column's start pose, or from a Pinocchio q."""
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key(keyframe).id)
+        if q is None:
+            x, y = self.column.start_xy
+            yaw = self.column.start_yaw
+            self.data.qpos[0:2] = (x, y)
+            self.data.qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        else:
+            self.data.qpos[:] = q_pin_to_mj(np.asarray(q, dtype=float))
+        self.data.qvel[:] = 0.0
+        self.hold_current_pose()
+        mujoco.mj_forward(self.model, self.data)
+        return self.state()
+
+    def hold_current_pose(self) -> None:
+        """Zero all gains and feed-forward (the drivers' state after a reset)."""
+        self.model.actuator_biasprm[self.actuator_ids, :3] = 0.0
+        self.data.ctrl[:] = 0.0
+
+    def state(self) -> RobotState:
+        """The measured state, in Pinocchio's conventions."""
+        q = q_mj_to_pin(self.data.qpos)
+        return RobotState(q=q, v=v_mj_to_pin(q, self.data.qvel), t=float(self.data.time))
+
+    def set_state(self, state: RobotState) -> None:
+        """Teleport the simulation to a state (tests, initialisation from a plan)."""
+        self.data.qpos[:] = q_pin_to_mj(state.q)
+        self.data.qvel[:] = v_pin_to_mj(state.q, state.v)
+        self.data.time = state.t
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, command: MotorCommand) -> RobotState:
+        """Apply one MotorCommand for control_dt_s (``substeps`` physics steps) and measure.
+
+        Raises:
+            CommandError: the command has a wrong shape, a non-finite entry or a negative gain;
+                nothing reaches MuJoCo then.
+        """
+        cmd = command.validated(self.nu)
+        ids = self.actuator_ids
+        self.model.actuator_biasprm[ids, 1] = -cmd.kp
+        self.model.actuator_biasprm[ids, 2] = -cmd.kd
+        self.data.ctrl[ids] = cmd.tau + cmd.kp * cmd.q + cmd.kd * cmd.dq
+        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+        return self.state()
+
+    @property
+    def actuator_force(self) -> np.ndarray:
+        """Torques (N m) / forces (N) the drivers applied at the last physics step, after
+        saturation, in ACTUATED_JOINTS order."""
+        return self.data.actuator_force[self.actuator_ids].copy()
+
+    def contacts(self) -> list[Contact]:
+        """Active contacts, with the force that geom1's body exerts on geom2's body."""
+        out = []
+        m, d = self.model, self.data
+        wrench = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            mujoco.mj_contactForce(m, d, i, wrench)
+            frame = c.frame.reshape(3, 3)
+            # wrench[:3] is in the contact frame, whose first row is the normal (geom1 -> geom2).
+            force = frame.T @ wrench[:3]
+            b1 = m.body(m.geom_bodyid[c.geom1]).name or "world"
+            b2 = m.body(m.geom_bodyid[c.geom2]).name or "world"
+            out.append(
+                Contact(
+                    body1=b1,
+                    body2=b2,
+                    geom1=m.geom(c.geom1).name,
+                    geom2=m.geom(c.geom2).name,
+                    position_world=c.pos.copy(),
+                    normal_world=frame[0].copy(),
+                    force_world=force,
+                )
+            )
+        return out

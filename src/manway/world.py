@@ -1,0 +1,273 @@
+"""The column scene, built with MjSpec around the robot's MJCF from a validated dataclass.
+
+Frames and levels: the top tray's upper surface is z = 0 (the robot's ``standing`` keyframe stands
+on it as it is) and tray k's upper surface is z = -k * spacing. A tray is a disk of the column's
+radius with an optional rectangular manway cut-out and an optional outlet weir. MuJoCo collides
+a mesh through its convex hull, so a plate with a hole cannot be one mesh: each tray is tiled by
+boxes in the manway's frame, the strips' edges placed on the hole's edges so the hole is exact,
+and the disk's rim approximated from inside by strips ``strip_width_m`` wide.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from manway.errors import GeometryError
+from manway.geometry import TRAY_SPACING_M, Manway
+from manway.robot_description import MJCF_PATH
+
+__all__ = ["ColumnConfig", "TrayConfig", "WeirConfig", "build_scene", "scene_spec"]
+
+#: Geoms of the column collide with the robot and with each other's free objects.
+_WORLD_CONTYPE = 1
+_WORLD_CONAFFINITY = 1
+#: Stiff steel: a 5 ms contact time constant (as the robot's, see ContactDesign) keeps a fast
+#: falling object from sinking through a plate of a few centimetres.
+_WORLD_SOLREF = (0.005, 1.0)
+
+
+@dataclass(frozen=True)
+class WeirConfig:
+    """An outlet weir: a vertical plate standing on the tray along a chord.
+
+    offset_m: distance of the chord from the column axis, m; direction_yaw: direction (rad, world)
+    of the chord's normal from the axis; height_m and thickness_m of the plate.
+    """
+
+    offset_m: float = 0.9
+    direction_yaw: float = 0.0
+    height_m: float = 0.05
+    thickness_m: float = 0.005
+
+
+@dataclass(frozen=True)
+class TrayConfig:
+    """One tray: its manway (None for a solid tray) and optional outlet weir."""
+
+    manway: Manway | None = field(default_factory=Manway)
+    weir: WeirConfig | None = None
+
+
+def _default_trays() -> tuple[TrayConfig, ...]:
+    return (TrayConfig(manway=Manway()), TrayConfig(manway=None))
+
+
+@dataclass(frozen=True)
+class ColumnConfig:
+    """The column: trays stacked ``spacing_m`` apart, top tray first.
+
+    Defaults are the paper's experiment: robot at (0, 0) on the top tray facing +x, manway centre
+    at (0.5, 0) with its 0.381 m side along x; the tray below is solid (where a descent lands).
+    column_center/column_radius_m: the column's axis (x, y) and inner radius, m.
+    thickness_m: tray plate thickness, m (2 cm: thicker than a real tray's sheet, so that a
+    contact solver with finite stiffness cannot push a falling object through it).
+    wall: add the column's wall (a ring of boxes).
+    start_xy/start_yaw: the robot's initial base position on the top tray and heading.
+    """
+
+    trays: tuple[TrayConfig, ...] = field(default_factory=_default_trays)
+    spacing_m: float = TRAY_SPACING_M
+    thickness_m: float = 0.02
+    column_center: tuple[float, float] = (0.5, 0.0)
+    column_radius_m: float = 1.2
+    wall: bool = True
+    wall_height_m: float = 0.6
+    strip_width_m: float = 0.05
+    start_xy: tuple[float, float] = (0.0, 0.0)
+    start_yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.trays) < 2:
+            raise GeometryError(f"column.trays needs at least 2 trays. Got {len(self.trays)}")
+        for name in (
+            "spacing_m",
+            "thickness_m",
+            "column_radius_m",
+            "strip_width_m",
+            "wall_height_m",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise GeometryError(f"column.{name} must be a positive length in m. Got {value!r}")
+        if self.thickness_m >= self.spacing_m:
+            raise GeometryError(
+                f"column.thickness_m={self.thickness_m} must be smaller than "
+                f"column.spacing_m={self.spacing_m}: the trays would overlap"
+            )
+        center = np.asarray(self.column_center, dtype=float)
+        if center.shape != (2,) or not np.all(np.isfinite(center)):
+            raise GeometryError(
+                f"column.column_center must be 2 finite numbers. Got {self.column_center!r}"
+            )
+        for k, tray in enumerate(self.trays):
+            if tray.manway is not None:
+                dist = np.linalg.norm(tray.manway.vertices() - center, axis=1)
+                if np.any(dist >= self.column_radius_m - self.strip_width_m):
+                    raise GeometryError(
+                        f"column.trays[{k}].manway (center={tray.manway.center}, "
+                        f"size={tray.manway.size_x}x{tray.manway.size_y}, yaw={tray.manway.yaw})"
+                        f" is not inside the tray of radius {self.column_radius_m} m"
+                    )
+            if tray.weir is not None:
+                w = tray.weir
+                if not (0.0 < w.offset_m < self.column_radius_m):
+                    raise GeometryError(
+                        f"column.trays[{k}].weir.offset_m must be in (0, "
+                        f"{self.column_radius_m}). Got {w.offset_m!r}"
+                    )
+                if not (0.0 < w.height_m < self.spacing_m - self.thickness_m):
+                    raise GeometryError(
+                        f"column.trays[{k}].weir.height_m must be in (0, "
+                        f"{self.spacing_m - self.thickness_m}). Got {w.height_m!r}"
+                    )
+        start = np.asarray(self.start_xy, dtype=float)
+        if start.shape != (2,) or not np.all(np.isfinite(start)):
+            raise GeometryError(f"column.start_xy must be 2 finite numbers. Got {self.start_xy!r}")
+        if np.linalg.norm(start - center) > self.column_radius_m - 0.3:
+            raise GeometryError(
+                f"column.start_xy={self.start_xy} leaves no room for the robot "
+                f"inside the column of radius {self.column_radius_m} m"
+            )
+        top = self.trays[0].manway
+        if top is not None and top.contains(start, margin=0.0):
+            raise GeometryError(f"column.start_xy={self.start_xy} is inside the top manway")
+
+    def tray_top_z(self, k: int) -> float:
+        """Height of tray k's upper surface, m (tray 0 at z = 0)."""
+        return -k * self.spacing_m
+
+
+def _strip_edges(lo: float, hi: float, width: float, fixed: tuple[float, ...]) -> np.ndarray:
+    """Edges of strips covering [lo, hi], about ``width`` wide, with every ``fixed`` edge kept."""
+    anchors = sorted({lo, hi, *[f for f in fixed if lo < f < hi]})
+    edges = [anchors[0]]
+    for a, b in zip(anchors[:-1], anchors[1:], strict=True):
+        n = max(1, math.ceil((b - a) / width))
+        edges.extend(np.linspace(a, b, n + 1)[1:])
+    return np.array(edges)
+
+
+def _tray_boxes(
+    cfg: ColumnConfig, tray: TrayConfig
+) -> list[tuple[np.ndarray, float, float, float]]:
+    """Boxes (centre_xy_world, half_x, half_y, yaw) tiling one tray's disk minus its manway."""
+    manway = tray.manway or Manway(center=cfg.column_center, size_x=1e-9, size_y=1e-9)
+    yaw = manway.yaw
+    c_local = manway.to_local(np.asarray(cfg.column_center))
+    r = cfg.column_radius_m
+    hx, hy = 0.5 * manway.size_x, 0.5 * manway.size_y
+    boxes = []
+    holes = tray.manway is not None
+    for y0, y1 in zip(
+        *(lambda e: (e[:-1], e[1:]))(
+            _strip_edges(
+                c_local[1] - r, c_local[1] + r, cfg.strip_width_m, (-hy, hy) if holes else ()
+            )
+        ),
+        strict=True,
+    ):
+        far = max(abs(y0 - c_local[1]), abs(y1 - c_local[1]))
+        if far >= r:
+            continue
+        half_chord = math.sqrt(r * r - far * far)
+        x_lo, x_hi = c_local[0] - half_chord, c_local[0] + half_chord
+        pieces = [(x_lo, x_hi)]
+        if holes and y0 >= -hy - 1e-12 and y1 <= hy + 1e-12:
+            pieces = [(x_lo, min(x_hi, -hx)), (max(x_lo, hx), x_hi)]
+        for a, b in pieces:
+            if b - a > 1e-6:
+                centre_local = np.array([0.5 * (a + b), 0.5 * (y0 + y1)])
+                boxes.append((manway.to_world(centre_local), 0.5 * (b - a), 0.5 * (y1 - y0), yaw))
+    return boxes
+
+
+def _quat_z(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _add_box(body, name: str, pos, half, yaw: float, rgba) -> None:
+    geom = body.add_geom()
+    geom.name = name
+    geom.type = mujoco.mjtGeom.mjGEOM_BOX
+    geom.size = list(half)
+    geom.pos = list(pos)
+    geom.quat = _quat_z(yaw)
+    geom.rgba = list(rgba)
+    geom.contype = _WORLD_CONTYPE
+    geom.conaffinity = _WORLD_CONAFFINITY
+    geom.solref = list(_WORLD_SOLREF)
+
+
+def scene_spec(cfg: ColumnConfig = ColumnConfig()) -> mujoco.MjSpec:
+    """MjSpec of the column with the robot in it (not compiled: callers may add objects)."""
+    spec = mujoco.MjSpec.from_file(str(MJCF_PATH))
+    spec.modelname = "column"
+    world = spec.worldbody
+    tray_rgba = (0.62, 0.64, 0.68, 1.0)
+    for k, tray in enumerate(cfg.trays):
+        z = cfg.tray_top_z(k) - 0.5 * cfg.thickness_m
+        for i, (xy, hx, hy, yaw) in enumerate(_tray_boxes(cfg, tray)):
+            _add_box(
+                world,
+                f"tray{k}_plate{i}",
+                (xy[0], xy[1], z),
+                (hx, hy, 0.5 * cfg.thickness_m),
+                yaw,
+                tray_rgba,
+            )
+        if tray.weir is not None:
+            w = tray.weir
+            half_chord = math.sqrt(cfg.column_radius_m**2 - w.offset_m**2)
+            axis = np.array([math.cos(w.direction_yaw), math.sin(w.direction_yaw)])
+            xy = np.asarray(cfg.column_center) + w.offset_m * axis
+            _add_box(
+                world,
+                f"tray{k}_weir",
+                (xy[0], xy[1], cfg.tray_top_z(k) + 0.5 * w.height_m),
+                (0.5 * w.thickness_m, half_chord, 0.5 * w.height_m),
+                w.direction_yaw,
+                (0.5, 0.5, 0.55, 1.0),
+            )
+    if cfg.wall:
+        n = 48
+        r = cfg.column_radius_m
+        half_len = r * math.tan(math.pi / n) + 0.01
+        bottom = cfg.tray_top_z(len(cfg.trays) - 1) - cfg.thickness_m
+        top = cfg.wall_height_m
+        for i in range(n):
+            a = 2 * math.pi * i / n
+            xy = np.asarray(cfg.column_center) + (r + 0.01) * np.array([math.cos(a), math.sin(a)])
+            _add_box(
+                world,
+                f"wall{i}",
+                (xy[0], xy[1], 0.5 * (top + bottom)),
+                (0.01, half_len, 0.5 * (top - bottom)),
+                a,
+                (0.55, 0.5, 0.45, 0.12),
+            )
+    light = world.add_light()
+    light.pos = [cfg.column_center[0], cfg.column_center[1], 1.5]
+    light.dir = [0.0, 0.0, -1.0]
+    light.castshadow = False
+    camera = world.add_camera()
+    camera.name = "overview"
+    camera.pos = [-0.5, -0.9, 0.9]
+    camera.mode = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODYCOM
+    camera.targetbody = "trunk"
+    side = world.add_camera()
+    side.name = "side"
+    side.pos = [0.25, -0.9, 0.25]
+    side.mode = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY
+    side.targetbody = "trunk"
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 960
+    return spec
+
+
+def build_scene(cfg: ColumnConfig = ColumnConfig()) -> mujoco.MjModel:
+    """The compiled column scene with the robot."""
+    return scene_spec(cfg).compile()

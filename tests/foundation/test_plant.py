@@ -1,0 +1,104 @@
+"""MuJoCoPlant: the motor-driver law, saturation, command validation, a PD stand."""
+
+import numpy as np
+import pytest
+
+from manway.errors import CommandError, ConfigError
+from manway.robot import RobotModel
+from manway.sim.plant import MuJoCoPlant, PlantConfig
+from manway.types import MotorCommand
+
+N = 17
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel()
+
+
+def _pd(q_des, kp=100.0, kd=2.0):
+    z = np.zeros(N)
+    return MotorCommand(q=q_des, dq=z, kp=np.full(N, kp), kd=np.full(N, kd), tau=z)
+
+
+def test_pd_stand_keeps_robot_up_on_feet_only(robot):
+    plant = MuJoCoPlant()
+    s0 = plant.reset()
+    assert np.allclose(s0.q, robot.standing_q)
+    q_des = robot.standing_q[7:]
+    z_key = robot.standing_q[2]
+    z_min = np.inf
+    feet = {f"{leg}_foot" for leg in robot.feet}
+    for _ in range(5000):
+        s = plant.step(_pd(q_des))
+        z_min = min(z_min, s.q[2])
+        assert abs(s.q[2] - z_key) < 0.02
+        for c in plant.contacts():
+            assert {c.body1, c.body2} - {"world"} <= feet, (c.body1, c.body2)
+    assert s.t == pytest.approx(5.0)
+    assert len({c.body2 if c.body1 == "world" else c.body1 for c in plant.contacts()}) == 4
+    assert np.all(np.abs(plant.actuator_force) <= plant.effort_limit + 1e-9)
+
+
+def test_driver_law_is_applied_and_saturated(robot):
+    plant = MuJoCoPlant()
+    plant.reset()
+    q_meas = plant.state().q[7:]
+    # Small gains: the driver's force is exactly tau + kp (q - q_meas) + kd (dq - dq_meas).
+    rng = np.random.default_rng(3)
+    tau = rng.uniform(-1, 1, N)
+    kp = rng.uniform(0, 5, N)
+    offset = rng.uniform(-0.1, 0.1, N)
+    cmd = MotorCommand(q=q_meas + offset, dq=np.zeros(N), kp=kp, kd=np.zeros(N), tau=tau)
+    plant.step(cmd)
+    expected = tau + kp * (q_meas + offset - plant.state().q[7:])
+    assert np.allclose(plant.actuator_force, expected, atol=1e-3)
+    # Huge gain on a big error saturates at the motor's limit, with the error's sign.
+    big = MotorCommand(
+        q=q_meas + 0.5, dq=np.zeros(N), kp=np.full(N, 1e4), kd=np.zeros(N), tau=np.zeros(N)
+    )
+    plant.step(big)
+    force = plant.actuator_force
+    assert np.allclose(np.abs(force), plant.effort_limit)
+    assert np.all(force > 0)
+
+
+@pytest.mark.parametrize("field", ["q", "dq", "kp", "kd", "tau"])
+def test_nan_command_rejected_before_mujoco(field):
+    plant = MuJoCoPlant()
+    plant.reset()
+    before = plant.data.qpos.copy()
+    values = {k: np.zeros(N) for k in ("q", "dq", "kp", "kd", "tau")}
+    values[field][4] = np.nan
+    with pytest.raises(CommandError, match=rf"MotorCommand\.{field}\[4\]"):
+        plant.step(MotorCommand(**values))
+    assert np.array_equal(plant.data.qpos, before)
+    assert plant.data.time == 0.0
+
+
+def test_wrong_shape_and_negative_gain_rejected():
+    plant = MuJoCoPlant()
+    with pytest.raises(CommandError, match=r"shape \(17,\)"):
+        plant.step(MotorCommand.torque_only(np.zeros(12)))
+    z = np.zeros(N)
+    with pytest.raises(CommandError, match="kd"):
+        plant.step(MotorCommand(q=z, dq=z, kp=z, kd=-np.ones(N), tau=z))
+
+
+def test_deterministic_reset():
+    plant = MuJoCoPlant()
+    robot = RobotModel()
+    runs = []
+    for _ in range(2):
+        plant.reset()
+        for _ in range(200):
+            s = plant.step(_pd(robot.standing_q[7:] + 0.05))
+        runs.append(s.q.copy())
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_plant_config_validation():
+    with pytest.raises(ConfigError, match="substeps"):
+        PlantConfig(substeps=0)
+    with pytest.raises(ConfigError, match="control_dt_s"):
+        PlantConfig(control_dt_s=float("nan"))
