@@ -1,0 +1,143 @@
+"""Experiment files: TOML into frozen dataclasses, validated on load, with ``--set`` overrides.
+
+A schema is a tree of frozen dataclasses whose fields are bool, int, float, str, fixed-length
+tuples of floats, or nested dataclasses. :func:`load` walks a TOML table along the schema and
+raises :class:`~manway.errors.ConfigError` naming the dotted key and the value at the first
+unknown key, wrong type or value the dataclass's own ``__post_init__`` rejects.
+An override ``key=value`` parses ``value`` as a TOML value (``--set manway.center=[0.6,0.1]``,
+``--set safety.filter=false``) and replaces that key before validation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+from manway.errors import ConfigError, ManwayError
+
+__all__ = ["apply_overrides", "from_dict", "load", "parse_override", "to_dict"]
+
+T = TypeVar("T")
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"a.b=value"`` -> (["a", "b"], value parsed as TOML)."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"override must look like key=value. Got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"override {key}: {raw!r} is not a TOML value ({exc})") from None
+    return key.split("."), value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """A copy of ``data`` with each ``key=value`` override set (keys must exist in the schema,
+    which :func:`from_dict` checks)."""
+    out = _deep_copy(data)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = out
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {'.'.join(path)}: {part} is not a table")
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def _deep_copy(data: dict) -> dict:
+    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in data.items()}
+
+
+def load(schema: type[T], path: Path | str, overrides: list[str] = ()) -> T:
+    """Read a TOML file into ``schema`` with overrides applied, validating everything."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"experiment file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path} is not valid TOML: {exc}") from None
+    return from_dict(schema, apply_overrides(data, list(overrides)))
+
+
+def from_dict(schema: type[T], data: dict, prefix: str = "") -> T:
+    """Build ``schema`` from a nested dict; missing keys take the dataclass defaults."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix or 'config'} must be a table. Got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        name = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ConfigError(f"unknown key {name} (known: {', '.join(sorted(fields))})")
+    hints = typing.get_type_hints(schema)
+    kwargs = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else name
+        kwargs[name] = _convert(hints[name], value, key)
+    try:
+        return schema(**kwargs)
+    except ConfigError:
+        raise
+    except (ManwayError, ValueError, TypeError) as exc:
+        raise ConfigError(f"{prefix or 'config'}: {exc}") from None
+
+
+def _convert(hint: Any, value: Any, key: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        return from_dict(hint, value, key)
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        return _convert(options[0], value, key)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false. Got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} must be an integer. Got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key} must be a number. Got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} must be finite. Got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string. Got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} must be an array. Got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{key} must have {len(args)} entries. Got {value!r}")
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_convert(a, v, f"{key}[{i}]") for i, (a, v) in pairs)
+    raise TypeError(f"unsupported schema type {hint!r} for {key}")
+
+
+def to_dict(config: Any) -> dict:
+    """A dataclass tree as a plain dict (tuples as lists), e.g. to record it with results."""
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            value = to_dict(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[f.name] = value
+    return out

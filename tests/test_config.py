@@ -1,0 +1,76 @@
+"""Experiment files: schema validation and --set overrides name the bad field."""
+
+from dataclasses import dataclass, field
+
+import pytest
+
+from manway.config import apply_overrides, from_dict, load, parse_override, to_dict
+from manway.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class _Inner:
+    center: tuple[float, float] = (0.5, 0.0)
+    yaw: float = 0.0
+
+    def __post_init__(self):
+        if abs(self.yaw) > 10:
+            raise ValueError(f"inner.yaw must be within +-10. Got {self.yaw}")
+
+
+@dataclass(frozen=True)
+class _Schema:
+    inner: _Inner = field(default_factory=_Inner)
+    enabled: bool = True
+    count: int = 3
+    name: str = "x"
+
+
+def test_defaults_and_round_trip(tmp_path):
+    path = tmp_path / "e.toml"
+    path.write_text("enabled = false\n[inner]\ncenter = [0.6, 0.1]\n")
+    cfg = load(_Schema, path)
+    assert cfg == _Schema(inner=_Inner(center=(0.6, 0.1)), enabled=False)
+    assert from_dict(_Schema, to_dict(cfg)) == cfg
+
+
+def test_overrides_are_toml_values(tmp_path):
+    path = tmp_path / "e.toml"
+    path.write_text("")
+    cfg = load(_Schema, path, ["inner.center=[0.7,-0.2]", "enabled=false", "inner.yaw=1"])
+    assert cfg.inner.center == (0.7, -0.2) and cfg.enabled is False and cfg.inner.yaw == 1.0
+    assert parse_override("name='abc'") == (["name"], "abc")
+    assert apply_overrides({"a": {"b": 1}}, ["a.b=2"]) == {"a": {"b": 2}}
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"inner": {"center": [0.5]}}, r"inner\.center must have 2 entries"),
+        ({"inner": {"center": ["a", 0]}}, r"inner\.center\[0\] must be a number"),
+        ({"inner": {"colour": 1}}, r"unknown key inner\.colour"),
+        ({"enabled": "yes"}, r"enabled must be true or false. Got 'yes'"),
+        ({"count": 2.5}, r"count must be an integer"),
+        ({"inner": {"yaw": 20.0}}, r"inner.yaw must be within"),
+        ({"inner": 3}, r"inner must be a table"),
+        ({"inner": {"yaw": float("nan")}}, r"inner\.yaw must be finite"),
+    ],
+)
+def test_bad_values_name_the_field(data, message):
+    with pytest.raises(ConfigError, match=message):
+        from_dict(_Schema, data)
+
+
+@pytest.mark.parametrize("text", ["novalue", "=3", "a=[1,", "a=yes"])
+def test_bad_overrides(text):
+    with pytest.raises(ConfigError):
+        parse_override(text)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load(_Schema, tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[inner\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load(_Schema, bad)
