@@ -1,0 +1,330 @@
+"""The quasi-static crawl Xi_static(H, vx, vy, wz): one leg at a time, FL, RR, FR, RL.
+
+The paper's phases w_FL, w_BR, w_FR, w_BL are the steps of the legs FL, RR, FR, RL here (B = back =
+rear). Each step of duration T_step = T_shift + T_swing is
+
+1. a body shift (all four feet down, T_shift): the base moves on a quintic, from its current
+   position, velocity and acceleration to rest at a waypoint whose centre of mass (CoM) lies in
+   the support triangle of the other three feet, at least ``margin_m`` inside every edge;
+2. the swing of that leg (T_swing): the base and the other three feet stay still, the leg
+   follows a :class:`SwingTrajectory` to its foothold, then touches down.
+
+So at most one foot is ever in the air, and while it is the CoM's ground projection stays inside
+the other three feet's triangle with the margin (the base does not move during a swing).
+
+The CoM is approximated by the base position plus a constant offset in the body frame,
+``com_offset_body_m``: the default is the whole robot's CoM (with the arm stowed) in the standing
+pose, 5 mm behind and 1.5 mm left of the trunk origin; leg motions move it by a few mm.
+
+Progress: a nominal base integrates the (limited) command at constant velocity; each step's
+waypoint is the nominal base at the end of the step, moved (as little as possible) into the
+shrunken support triangle. Footholds follow the nominal base: the Raibert point for the
+foot's next stance (gain 0: a quasi-static gait has no velocity to correct). A crawl cycle of four
+steps thus advances the base by v * 4 T_step and each foot by the same stride.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from manway.errors import CommandError, ConfigError
+from manway.locomotion.footholds import (
+    RaibertParams,
+    ReplanFn,
+    TouchdownRecord,
+    apply_replan,
+    predict_base_xy,
+    raibert_foothold,
+    rotation_2d,
+)
+from manway.locomotion.leg_ik import LegGeometry
+from manway.locomotion.reference import Command, GaitReference, as_foot_positions
+from manway.locomotion.swing import Quintic, SwingTrajectory
+from manway.robot_description import FEET
+from manway.types import RobotState
+
+__all__ = ["CRAWL_ORDER", "Crawl", "CrawlParams", "support_margin"]
+
+#: Swing order of the crawl (the paper's w_FL -> w_BR -> w_FR -> w_BL).
+CRAWL_ORDER: tuple[str, ...] = ("FL", "RR", "FR", "RL")
+
+
+@dataclass(frozen=True)
+class CrawlParams:
+    """Crawl parameters (SI units).
+
+    shift_duration_s: T_shift, body shift before each swing, s.
+    swing_duration_s: T_swing, one leg's swing, s.
+    swing_height_m: swing apex above the higher of lift-off and touchdown, m.
+    margin_m: the CoM's least distance inside every edge of the support triangle, m.
+    com_offset_body_m: CoM - base position, (x, y) body frame, m.
+    max_stride_m: longest foot stride per cycle, m: the speed is limited to
+        max_stride_m / (4 T_step).
+    max_yaw_rate_radps: the commanded yaw rate is clipped to this, rad/s.
+    height_range_m: the commanded height H is clipped to this (min, max), m.
+
+    Defaults: T_step = 0.4 + 0.2 s, a 2.4 s cycle, so 0.1 m/s is a 0.24 m stride (the foot
+    +-0.11 m about the hip point) and the speed limit 0.125 m/s. A 0.4 s shift keeps the base's
+    acceleration below ~3 m/s^2 in steady walking, so the ZMP (CoM - H/g a) stays some 7 cm inside
+    the four feet's polygon while they are all down; while one foot swings the base is at rest
+    and the ZMP is the CoM.
+    """
+
+    shift_duration_s: float = 0.4
+    swing_duration_s: float = 0.2
+    swing_height_m: float = 0.06
+    margin_m: float = 0.03
+    com_offset_body_m: tuple[float, float] = (-0.005, 0.0015)
+    max_stride_m: float = 0.3
+    max_yaw_rate_radps: float = 0.3
+    height_range_m: tuple[float, float] = (0.20, 0.30)
+
+    def __post_init__(self) -> None:
+        for name in ("shift_duration_s", "swing_duration_s", "max_stride_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"CrawlParams.{name} must be a finite number > 0. Got {value!r}")
+        for name in ("swing_height_m", "margin_m", "max_yaw_rate_radps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"CrawlParams.{name} must be a finite number >= 0. Got {value!r}")
+        offset = np.asarray(self.com_offset_body_m, dtype=float)
+        if offset.shape != (2,) or not np.all(np.isfinite(offset)):
+            raise ConfigError(
+                f"CrawlParams.com_offset_body_m must be 2 finite numbers (m). "
+                f"Got {self.com_offset_body_m!r}"
+            )
+        lo, hi = self.height_range_m
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
+            raise ConfigError(
+                f"CrawlParams.height_range_m must be (min, max) with "
+                f"0 < min <= max. Got {self.height_range_m!r}"
+            )
+
+    @property
+    def step_duration_s(self) -> float:
+        """T_step = T_shift + T_swing, s."""
+        return self.shift_duration_s + self.swing_duration_s
+
+    @property
+    def cycle_duration_s(self) -> float:
+        """4 T_step, s: every leg steps once."""
+        return 4.0 * self.step_duration_s
+
+    @property
+    def max_speed_mps(self) -> float:
+        """max_stride_m / cycle_duration_s, m/s."""
+        return self.max_stride_m / self.cycle_duration_s
+
+
+def _edges(triangle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit inward normals (3, 2) and offsets (3,) of a triangle's edges: n . x >= c inside."""
+    tri = np.asarray(triangle, dtype=float)
+    (ax, ay), (bx, by) = tri[1] - tri[0], tri[2] - tri[0]
+    ccw = ax * by - ay * bx > 0.0
+    normals, offsets = [], []
+    for i in range(3):
+        a, b = tri[i], tri[(i + 1) % 3]
+        d = b - a
+        n = np.array([-d[1], d[0]]) if ccw else np.array([d[1], -d[0]])
+        n /= np.linalg.norm(n)
+        normals.append(n)
+        offsets.append(n @ a)
+    return np.array(normals), np.array(offsets)
+
+
+def support_margin(point_xy: np.ndarray, triangle_xy: np.ndarray) -> float:
+    """Signed least distance (m) from ``point_xy`` to the edges of ``triangle_xy`` (3, 2):
+    positive inside, negative outside (then minus the distance to the farthest-violated edge
+    line)."""
+    normals, offsets = _edges(triangle_xy)
+    return float(np.min(normals @ np.asarray(point_xy, dtype=float) - offsets))
+
+
+def _closest_on_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    s = float(np.clip((p - a) @ d / (d @ d), 0.0, 1.0))
+    return a + s * d
+
+
+def _into_triangle(point: np.ndarray, triangle: np.ndarray, margin: float) -> np.ndarray:
+    """The point nearest ``point`` that is at least ``margin`` inside every edge of ``triangle``
+    (the triangle shrunk about its incentre); the incentre if the triangle is too small."""
+    tri = np.asarray(triangle, dtype=float)
+    lengths = np.array([np.linalg.norm(tri[(i + 1) % 3] - tri[(i + 2) % 3]) for i in range(3)])
+    incentre = lengths @ tri / lengths.sum()
+    inradius = support_margin(incentre, tri)
+    if inradius <= margin:
+        return incentre
+    shrunk = incentre + (tri - incentre) * ((inradius - margin) / inradius)
+    if support_margin(point, shrunk) >= 0.0:
+        return np.asarray(point, dtype=float).copy()
+    candidates = [_closest_on_segment(point, shrunk[i], shrunk[(i + 1) % 3]) for i in range(3)]
+    return min(candidates, key=lambda c: float(np.linalg.norm(c - point)))
+
+
+class Crawl:
+    """Quasi-static crawl. Call :meth:`start` once, then :meth:`step` every tick.
+
+    Args:
+        params: timing, margin and limits.
+        geometry: leg geometry (hip points, foot radius).
+        replan: optional foothold re-planner, applied to each touchdown when it is planned.
+
+    Attributes:
+        touchdowns: every planned touchdown, planned and re-planned (x, y), in planning order.
+    """
+
+    name = "crawl"
+
+    def __init__(
+        self,
+        params: CrawlParams | None = None,
+        geometry: LegGeometry | None = None,
+        replan: ReplanFn | None = None,
+    ) -> None:
+        self.params = params if params is not None else CrawlParams()
+        self.geometry = geometry if geometry is not None else LegGeometry()
+        self.replan = replan
+        self.touchdowns: list[TouchdownRecord] = []
+        self._neutral = {foot: self.geometry.neutral_xy_trunk(foot) for foot in FEET}
+        self._com_offset = np.asarray(self.params.com_offset_body_m, dtype=float)
+        self._raibert = RaibertParams(gain_s=0.0, max_offset_m=self.params.max_stride_m)
+        self._started = False
+
+    def start(self, previous: GaitReference) -> None:
+        """Take over the base state and the (all in contact) feet of ``previous`` at its time."""
+        if not previous.all_in_contact:
+            raise CommandError(
+                f"the crawl can only start with all feet in contact; "
+                f"{previous.swing_feet} are in swing at t = {previous.t}"
+            )
+        self._t0 = self._t_prev = previous.t
+        self._ground_z = float(np.mean(previous.foot_position_world[:, 2]))
+        self._ground_z -= self.geometry.foot_radius_m
+        self._nominal_xy = previous.base_position_world[:2].copy()
+        self._nominal_yaw = previous.base_yaw
+        self._handover = (
+            np.array([*previous.base_position_world, previous.base_yaw]),
+            np.array([*previous.base_velocity_world, previous.base_yaw_rate]),
+            np.array([*previous.base_acceleration_world, previous.base_yaw_acceleration]),
+        )
+        self._stance = previous.foot_position_world.copy()
+        self._step: int | None = None
+        self._shift: Quintic | None = None
+        self._swing: SwingTrajectory | None = None
+        self._swing_leg = -1
+        self._started = True
+
+    def step(
+        self, t: float, command: Command, state: RobotState, foot_positions_world: np.ndarray
+    ) -> GaitReference:
+        """The crawl reference at time t (s, non-decreasing).
+
+        Args:
+            command: the desired Xi(H, vx, vy, wz), limited by the params.
+            state: the measured state (unused: the crawl is quasi-static; kept for the
+                common gait interface).
+            foot_positions_world: measured foot centres (4, 3), world, m. At touchdown a
+                foot's stance position is latched at its measured (x, y), on the ground (z one
+                foot radius above the gait's ground height).
+        """
+        if not self._started:
+            raise CommandError("Crawl.step called before Crawl.start")
+        dt = t - self._t_prev
+        if not (math.isfinite(t) and dt >= 0.0):
+            raise CommandError(
+                f"time must be finite and non-decreasing: t = {t!r} after {self._t_prev!r}"
+            )
+        feet_measured = as_foot_positions(foot_positions_world)
+        p = self.params
+        cmd = command.limited(p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m)
+        self._t_prev = t
+        self._nominal_xy, self._nominal_yaw = predict_base_xy(
+            self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, dt
+        )
+
+        t_step = p.step_duration_s
+        k = math.floor((t - self._t0) / t_step)
+        u = (t - self._t0) - k * t_step
+        leg = CRAWL_ORDER[k % len(CRAWL_ORDER)]
+        i = FEET.index(leg)
+        if k != self._step:
+            if self._swing is not None:
+                self._stance[self._swing_leg, :2] = feet_measured[self._swing_leg, :2]
+                self._stance[self._swing_leg, 2] = self._ground_z + self.geometry.foot_radius_m
+                self._swing = None
+            self._step = k
+            self._plan_shift(t, self._t0 + k * t_step, i, cmd)
+
+        positions = self._stance.copy()
+        velocities = np.zeros((4, 3))
+        accelerations = np.zeros((4, 3))
+        in_contact = np.ones(4, dtype=bool)
+        touchdown: dict[str, np.ndarray] = {}
+        if u < p.shift_duration_s:
+            phase = f"shift_{leg}"
+        else:
+            phase = f"swing_{leg}"
+            if self._swing is None:
+                self._swing = self._plan_swing(
+                    leg, self._t0 + k * t_step + p.shift_duration_s, t, cmd
+                )
+                self._swing_leg = i
+            positions[i], velocities[i], accelerations[i] = self._swing.evaluate(t)
+            in_contact[i] = False
+            touchdown[leg] = self._swing.end_world
+        x, v, a = self._shift.evaluate(t)
+        return GaitReference(
+            t=t,
+            gait=self.name,
+            phase=phase,
+            base_position_world=x[:3],
+            base_yaw=x[3],
+            base_velocity_world=v[:3],
+            base_yaw_rate=v[3],
+            base_acceleration_world=a[:3],
+            base_yaw_acceleration=a[3],
+            in_contact=in_contact,
+            foot_position_world=positions,
+            foot_velocity_world=velocities,
+            foot_acceleration_world=accelerations,
+            touchdown_world=touchdown,
+        )
+
+    def _plan_shift(self, t: float, t_step_start: float, swing_index: int, cmd: Command) -> None:
+        """The quintic from the current base state to rest at this step's waypoint."""
+        p = self.params
+        x0, v0, a0 = self._shift.evaluate(t) if self._shift is not None else self._handover
+        t_end = t_step_start + p.step_duration_s
+        base_xy, yaw = predict_base_xy(
+            self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, t_end - t
+        )
+        offset = rotation_2d(yaw) @ self._com_offset
+        support = np.delete(self._stance[:, :2], swing_index, axis=0)
+        com = _into_triangle(base_xy + offset, support, p.margin_m)
+        x1 = np.array([*(com - offset), self._ground_z + cmd.height, yaw])
+        duration = max(t_step_start + p.shift_duration_s - t, 1e-6)
+        self._shift = Quintic(t, duration, x0, v0, a0, x1, np.zeros(4), np.zeros(4))
+
+    def _plan_swing(self, leg: str, t_liftoff: float, t: float, cmd: Command) -> SwingTrajectory:
+        """Plan the touchdown (Raibert point of the nominal base, then the re-planner)."""
+        p = self.params
+        t_touchdown = t_liftoff + p.swing_duration_s
+        base_td, yaw_td = predict_base_xy(
+            self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, t_touchdown - t
+        )
+        rot = rotation_2d(yaw_td)
+        hip_td = base_td + rot @ self._neutral[leg]
+        v_world = rot @ cmd.velocity_body
+        stance = p.cycle_duration_s - p.swing_duration_s
+        planned = raibert_foothold(self._raibert, hip_td, base_td, stance, v_world, v_world, cmd.wz)
+        safe = apply_replan(self.replan, leg, planned)
+        self.touchdowns.append(TouchdownRecord(leg, t_liftoff, t_touchdown, planned, safe))
+        end = np.array([*safe, self._ground_z + self.geometry.foot_radius_m])
+        return SwingTrajectory(
+            t_liftoff, p.swing_duration_s, self._stance[FEET.index(leg)], end, p.swing_height_m
+        )

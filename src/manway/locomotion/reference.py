@@ -1,0 +1,279 @@
+"""What goes into a gait (the command Xi(H, vx, vy, wz)) and what comes out each tick.
+
+Frames: ``_world`` is the world frame (z up); ``_body`` the trunk frame. A gait plans on flat
+ground: the ground height is fixed when the gait starts (the foot centres' mean height minus the
+foot radius) and every planned foothold has its foot centre one foot radius above it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from manway.conventions import base_rotation
+from manway.errors import CommandError
+from manway.locomotion.footholds import TouchdownRecord
+from manway.locomotion.leg_ik import LegKinematics, a1_legs
+from manway.robot_description import FEET, STANDING_ARM_Q
+from manway.types import RobotState
+
+if TYPE_CHECKING:
+    from manway.robot import RobotModel
+
+__all__ = [
+    "Command",
+    "as_foot_positions",
+    "Gait",
+    "GaitReference",
+    "joint_targets",
+    "measured_base",
+    "yaw_rotation",
+]
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool):
+        raise CommandError(f"Command.{name} must be a finite number. Got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise CommandError(f"Command.{name} must be a finite number. Got {value!r}") from None
+    if not math.isfinite(number):
+        raise CommandError(f"Command.{name} must be a finite number. Got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class Command:
+    """The gait's input Xi(H, vx, vy, wz).
+
+    height: H, base height above the ground, m (> 0; the A1 stands at 0.2686 m).
+    vx, vy: desired base velocity in the body (yaw) frame, m/s.
+    wz: desired yaw rate, rad/s.
+
+    Raises:
+        CommandError: a non-finite value or a height <= 0.
+    """
+
+    height: float
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("height", "vx", "vy", "wz"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+        if self.height <= 0.0:
+            raise CommandError(f"Command.height must be > 0 m. Got {self.height!r}")
+
+    @property
+    def velocity_body(self) -> np.ndarray:
+        """(vx, vy), m/s, body frame."""
+        return np.array([self.vx, self.vy])
+
+    def limited(
+        self, max_speed: float, max_yaw_rate: float, height_range: tuple[float, float]
+    ) -> Command:
+        """This command with the planar speed scaled down to ``max_speed`` (m/s, direction
+        kept), the yaw rate clipped to +-``max_yaw_rate`` (rad/s) and the height clipped to
+        ``height_range`` (m)."""
+        speed = math.hypot(self.vx, self.vy)
+        scale = 1.0 if speed <= max_speed else max_speed / speed
+        return Command(
+            height=min(max(self.height, height_range[0]), height_range[1]),
+            vx=self.vx * scale,
+            vy=self.vy * scale,
+            wz=min(max(self.wz, -max_yaw_rate), max_yaw_rate),
+        )
+
+
+def yaw_rotation(yaw: float) -> np.ndarray:
+    """(3, 3) rotation about z by ``yaw`` rad (body -> world)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _frozen(value: object, shape: tuple[int, ...], name: str, dtype: type = float) -> np.ndarray:
+    array = np.array(value, dtype=dtype)
+    if array.shape != shape:
+        raise CommandError(f"GaitReference.{name} must have shape {shape}. Got {array.shape}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class GaitReference:
+    """One tick of a gait's plan, consumed by the whole-body controller.
+
+    t: time, s. gait: "trot" or "crawl". phase: the gait's phase name ("double_support",
+    "swing_FR_RL", "swing_FL_RR" for the trot; "shift_<leg>", "swing_<leg>" for the crawl).
+    Base: desired position (3,), world, m (z = ground + H); yaw, rad (roll = pitch = 0);
+    velocity (3,), world, m/s; yaw rate, rad/s; acceleration (3,), world, m/s^2; yaw
+    acceleration, rad/s^2.
+    Feet, rows in FEET order (FR, FL, RR, RL): in_contact (4,) planned contact; desired foot
+    centre position (4, 3), m, velocity (4, 3), m/s, acceleration (4, 3), m/s^2, all world.
+    touchdown_world: the planned (re-planned, when a re-planner is set) touchdown foot centre,
+    (3,) world, m, of each swinging foot, keyed by FEET name.
+    """
+
+    t: float
+    gait: str
+    phase: str
+    base_position_world: np.ndarray
+    base_yaw: float
+    base_velocity_world: np.ndarray
+    base_yaw_rate: float
+    base_acceleration_world: np.ndarray
+    base_yaw_acceleration: float
+    in_contact: np.ndarray
+    foot_position_world: np.ndarray
+    foot_velocity_world: np.ndarray
+    foot_acceleration_world: np.ndarray
+    touchdown_world: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("base_position_world", "base_velocity_world", "base_acceleration_world"):
+            object.__setattr__(self, name, _frozen(getattr(self, name), (3,), name))
+        for name in ("foot_position_world", "foot_velocity_world", "foot_acceleration_world"):
+            object.__setattr__(self, name, _frozen(getattr(self, name), (4, 3), name))
+        object.__setattr__(
+            self, "in_contact", _frozen(self.in_contact, (4,), "in_contact", dtype=bool)
+        )
+        for name in ("base_yaw", "base_yaw_rate", "base_yaw_acceleration"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        touchdown = {
+            foot: _frozen(p, (3,), f"touchdown_world[{foot!r}]")
+            for foot, p in self.touchdown_world.items()
+        }
+        object.__setattr__(self, "touchdown_world", touchdown)
+
+    @property
+    def all_in_contact(self) -> bool:
+        """True if every foot is planned in contact (a safe instant to change gait)."""
+        return bool(np.all(self.in_contact))
+
+    @property
+    def swing_feet(self) -> tuple[str, ...]:
+        """Names of the feet in swing."""
+        return tuple(foot for foot, c in zip(FEET, self.in_contact, strict=True) if not c)
+
+    @property
+    def base_rotation(self) -> np.ndarray:
+        """(3, 3) desired base rotation, body -> world (yaw only)."""
+        return yaw_rotation(self.base_yaw)
+
+    @property
+    def base_quaternion_xyzw(self) -> np.ndarray:
+        """Desired base orientation as Pinocchio's quaternion (x, y, z, w)."""
+        return np.array([0.0, 0.0, math.sin(0.5 * self.base_yaw), math.cos(0.5 * self.base_yaw)])
+
+    @classmethod
+    def standing(
+        cls,
+        t: float,
+        gait: str,
+        base_position_world: np.ndarray,
+        base_yaw: float,
+        foot_position_world: np.ndarray,
+    ) -> GaitReference:
+        """A reference at rest: the given poses, all feet in contact, every rate zero."""
+        zeros3, zeros43 = np.zeros(3), np.zeros((4, 3))
+        return cls(
+            t=t,
+            gait=gait,
+            phase="standing",
+            base_position_world=base_position_world,
+            base_yaw=base_yaw,
+            base_velocity_world=zeros3,
+            base_yaw_rate=0.0,
+            base_acceleration_world=zeros3,
+            base_yaw_acceleration=0.0,
+            in_contact=np.ones(4, dtype=bool),
+            foot_position_world=foot_position_world,
+            foot_velocity_world=zeros43,
+            foot_acceleration_world=zeros43,
+        )
+
+
+class Gait(Protocol):
+    """What :class:`manway.locomotion.Locomotion` needs from a gait."""
+
+    name: str
+    touchdowns: list[TouchdownRecord]
+
+    def start(self, previous: GaitReference) -> None:
+        """Take over from ``previous`` (all feet in contact) at time ``previous.t``."""
+        ...
+
+    def step(
+        self, t: float, command: Command, state: RobotState, foot_positions_world: np.ndarray
+    ) -> GaitReference:
+        """The reference at time t (s, non-decreasing between calls)."""
+        ...
+
+
+def as_foot_positions(value: object) -> np.ndarray:
+    """``value`` as a finite (4, 3) array of foot centres (FEET order, world, m).
+
+    Raises:
+        CommandError: another shape or a non-finite entry.
+    """
+    feet = np.asarray(value, dtype=float)
+    if feet.shape != (4, 3) or not np.all(np.isfinite(feet)):
+        raise CommandError(
+            f"foot_positions_world must be a finite (4, 3) array (FEET order, m). Got {value!r}"
+        )
+    return feet
+
+
+def measured_base(state: RobotState) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """Base position (3,) world (m), yaw (rad), linear velocity (3,) world (m/s) and yaw rate
+    (world z, rad/s) of a measured :class:`RobotState` (Pinocchio convention)."""
+    rot = base_rotation(state.q)
+    yaw = math.atan2(rot[1, 0], rot[0, 0])
+    velocity = rot @ state.v[0:3]
+    yaw_rate = float((rot @ state.v[3:6])[2])
+    return np.array(state.q[0:3], dtype=float), yaw, velocity, yaw_rate
+
+
+def joint_targets(
+    reference: GaitReference,
+    robot: RobotModel,
+    legs: Mapping[str, LegKinematics] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Desired q_d (nq,) and qd_d (nv,) in Pinocchio's order for a gait reference.
+
+    The base part is the desired base pose and twist (q: position world, quaternion x y z w;
+    v: linear velocity in the body frame, angular velocity in the body frame). Each leg's joints
+    come from the analytic IK of its desired foot centre expressed in the desired trunk frame,
+    p_body = R^T (p_foot - p_base), and its rates from the damped inverse Jacobian of the foot
+    velocity relative to the moving trunk, R^T (v_foot - v_base - omega x (p_foot - p_base)).
+    A foot out of reach gets the nearest in-range angles (:meth:`LegKinematics.ik_clamped`; use
+    :meth:`LegKinematics.reachable` to check). The arm is held at STANDING_ARM_Q, at rest.
+    """
+    legs = legs if legs is not None else a1_legs()
+    rot = reference.base_rotation
+    omega = np.array([0.0, 0.0, reference.base_yaw_rate])
+    q_d = np.zeros(robot.nq)
+    qd_d = np.zeros(robot.nv)
+    q_d[0:3] = reference.base_position_world
+    q_d[3:7] = reference.base_quaternion_xyzw
+    qd_d[0:3] = rot.T @ reference.base_velocity_world
+    qd_d[3:6] = omega
+    joints_q = np.zeros(len(robot.actuated_q_index))
+    joints_v = np.zeros(len(robot.actuated_v_index))
+    for i, foot in enumerate(FEET):
+        r_world = reference.foot_position_world[i] - reference.base_position_world
+        v_rel = reference.foot_velocity_world[i] - reference.base_velocity_world
+        v_rel -= np.cross(omega, r_world)
+        q_leg = legs[foot].ik_clamped(rot.T @ r_world)
+        joints_q[3 * i : 3 * i + 3] = q_leg
+        joints_v[3 * i : 3 * i + 3] = legs[foot].joint_velocity(q_leg, rot.T @ v_rel)
+    joints_q[3 * len(FEET) :] = STANDING_ARM_Q
+    q_d[robot.actuated_q_index] = joints_q
+    qd_d[robot.actuated_v_index] = joints_v
+    return q_d, qd_d

@@ -1,0 +1,214 @@
+"""Gait selection by h_gait and the :class:`Locomotion` object that runs both gaits.
+
+The paper's law is Xi = Xi_trot if h_gait(x_phi) >= 0 and Xi_static (the crawl) if h_gait < 0.
+Applied tick by tick it would chatter on a noisy h_gait near 0 and could cut a swing short, so
+:class:`GaitSelector` adds hysteresis and :class:`Locomotion` defers every change to a safe
+instant:
+
+- the crawl is requested as soon as h_gait < 0 (the unsafe side wins at once);
+- the trot is requested again only after h_gait >= delta has held for dwell_s without a break;
+- a requested change is carried out at the first tick at which the running gait has all four
+  feet planned in contact: a trot double support or a crawl body shift.
+
+The new gait takes over the old one's reference at that tick (base pose, velocity and
+acceleration, foot positions), so the references stay continuous across the switch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from manway.errors import CommandError, ConfigError
+from manway.locomotion.crawl import Crawl, CrawlParams
+from manway.locomotion.footholds import ReplanFn, TouchdownRecord
+from manway.locomotion.leg_ik import LegGeometry
+from manway.locomotion.reference import (
+    Command,
+    Gait,
+    GaitReference,
+    as_foot_positions,
+    measured_base,
+)
+from manway.locomotion.trot import Trot, TrotParams
+from manway.types import RobotState
+
+__all__ = ["GAITS", "GaitDecision", "GaitSelector", "Locomotion", "SelectorParams"]
+
+#: The gaits' names.
+GAITS: tuple[str, str] = ("trot", "crawl")
+
+
+@dataclass(frozen=True)
+class SelectorParams:
+    """Hysteresis of the gait selector.
+
+    delta: h_gait must reach +delta (h_gait's units; dimensionless for the ellipse barriers)
+        before the trot is requested back. 0.1 is about 2.5 cm outside the paper's h_gait
+        ellipse (a = 0.49 m) along its axis.
+    dwell_s: ... and stay there this long, s.
+    initial_gait: the gait the robot starts in.
+    """
+
+    delta: float = 0.1
+    dwell_s: float = 0.5
+    initial_gait: str = "trot"
+
+    def __post_init__(self) -> None:
+        for name in ("delta", "dwell_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(
+                    f"SelectorParams.{name} must be a finite number >= 0. Got {value!r}"
+                )
+        if self.initial_gait not in GAITS:
+            raise ConfigError(
+                f"SelectorParams.initial_gait must be one of {GAITS}. Got {self.initial_gait!r}"
+            )
+
+
+@dataclass(frozen=True)
+class GaitDecision:
+    """One entry of the selector's log.
+
+    t: time, s. from_gait, to_gait: gait names. h_gait: its value at t.
+    event: "request" (the desired gait changed), "cancel" (the desired gait went back to the
+    running one before the switch) or "switch" (the running gait changed).
+    """
+
+    t: float
+    from_gait: str
+    to_gait: str
+    h_gait: float
+    event: str
+
+
+class GaitSelector:
+    """The hysteresis law on h_gait; see the module docstring.
+
+    Attributes:
+        gait: the running gait. desired: the gait the law asks for.
+        log: every request, cancellation and switch, in time order.
+    """
+
+    def __init__(self, params: SelectorParams | None = None) -> None:
+        self.params = params if params is not None else SelectorParams()
+        self.gait = self.params.initial_gait
+        self.desired = self.gait
+        self.log: list[GaitDecision] = []
+        self._above_since: float | None = None
+
+    def update(self, t: float, h_gait: float) -> str:
+        """Feed h_gait at time t (s); returns the desired gait."""
+        if h_gait < 0.0:
+            self._above_since = None
+            target = "crawl"
+        elif h_gait >= self.params.delta:
+            if self._above_since is None:
+                self._above_since = t
+            held = t - self._above_since >= self.params.dwell_s
+            target = "trot" if held else self.desired
+        else:
+            self._above_since = None
+            target = self.desired
+        if target != self.desired:
+            event = "cancel" if target == self.gait else "request"
+            self.log.append(GaitDecision(t, self.desired, target, h_gait, event))
+            self.desired = target
+        return self.desired
+
+    def switch(self, t: float, h_gait: float) -> None:
+        """Record that the running gait became the desired one at time t."""
+        self.log.append(GaitDecision(t, self.gait, self.desired, h_gait, "switch"))
+        self.gait = self.desired
+
+    @property
+    def switches(self) -> list[GaitDecision]:
+        """The "switch" entries of the log."""
+        return [d for d in self.log if d.event == "switch"]
+
+
+class Locomotion:
+    """Both gaits and the selector: one :class:`GaitReference` per tick.
+
+    Args:
+        trot, crawl: the gaits' parameters.
+        selector: the selector's hysteresis.
+        geometry: leg geometry shared by both gaits.
+        replan: optional foothold re-planner hook for both gaits,
+            ``replan(foot, p_touchdown_xy_world) -> p_safe_xy_world``.
+    """
+
+    def __init__(
+        self,
+        trot: TrotParams | None = None,
+        crawl: CrawlParams | None = None,
+        selector: SelectorParams | None = None,
+        geometry: LegGeometry | None = None,
+        replan: ReplanFn | None = None,
+    ) -> None:
+        self.selector = GaitSelector(selector)
+        self.gaits: dict[str, Gait] = {
+            "trot": Trot(trot, geometry, replan),
+            "crawl": Crawl(crawl, geometry, replan),
+        }
+        self._started = False
+
+    @property
+    def gait(self) -> str:
+        """The running gait's name."""
+        return self.selector.gait
+
+    @property
+    def log(self) -> list[GaitDecision]:
+        """The selector's decisions."""
+        return self.selector.log
+
+    @property
+    def touchdowns(self) -> list[TouchdownRecord]:
+        """Both gaits' planned touchdowns, in lift-off order."""
+        records = [r for gait in self.gaits.values() for r in gait.touchdowns]
+        return sorted(records, key=lambda r: r.t_liftoff)
+
+    def step(
+        self,
+        t: float,
+        command: Command,
+        state: RobotState,
+        foot_positions_world: np.ndarray,
+        h_gait: float | Callable[[np.ndarray], float],
+    ) -> GaitReference:
+        """The gait reference at time t (s, non-decreasing).
+
+        Args:
+            command: Xi(H, vx, vy, wz) (each gait limits it to its own range).
+            state: the measured state (Pinocchio convention).
+            foot_positions_world: measured foot centres (4, 3), FEET order, world, m.
+            h_gait: its value now, or a callable of the measured base position (x, y) world, m,
+                such as an ellipse barrier's ``h``.
+
+        The first call starts the initial gait from the measured base pose (at rest) and feet.
+
+        Raises:
+            CommandError: a non-finite h_gait, bad foot positions or time going backwards.
+        """
+        position, yaw, _, _ = measured_base(state)
+        h = float(h_gait(position[:2]) if callable(h_gait) else h_gait)
+        if not math.isfinite(h):
+            raise CommandError(f"h_gait must be finite. Got {h!r}")
+        if not self._started:
+            standing = GaitReference.standing(
+                t, self.gait, position, yaw, as_foot_positions(foot_positions_world)
+            )
+            self.gaits[self.gait].start(standing)
+            self._started = True
+        desired = self.selector.update(t, h)
+        reference = self.gaits[self.gait].step(t, command, state, foot_positions_world)
+        if desired != self.gait and reference.all_in_contact:
+            self.gaits[desired].start(reference)
+            self.selector.switch(t, h)
+            reference = self.gaits[desired].step(t, command, state, foot_positions_world)
+        return reference

@@ -1,0 +1,306 @@
+"""The diagonal trot Xi_trot(H, vx, vy, wz) with Raibert footholds.
+
+Timing over one period T with duty factor D > 1/2 and double support T_ds = (D - 1/2) T:
+
+=====================  ==========================  =========================
+time in the period     pair FR + RL                pair FL + RR
+=====================  ==========================  =========================
+[0, T_ds)              stance                      stance  (all feet down)
+[T_ds, T/2)            swing                       stance
+[T/2, T/2 + T_ds)      stance                      stance  (all feet down)
+[T/2 + T_ds, T)        stance                      swing
+=====================  ==========================  =========================
+
+so each foot is in stance D T and in swing (1 - D) T, and twice a period all four feet are down:
+the instants at which the gait selector may hand over to the crawl. A trot started by
+:meth:`Trot.start` begins with a double support.
+
+Base: the desired base integrates the command, its body-frame velocity (vx, vy) and yaw rate
+wz approaching the command at bounded acceleration (so a gait switch or a command step never
+makes the base reference jump in velocity), and its height approaching H at a bounded rate.
+Footholds are planned once per swing, at lift-off, by :func:`raibert_foothold` and then passed
+through the re-planner hook.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from manway.errors import CommandError, ConfigError
+from manway.locomotion.footholds import (
+    RaibertParams,
+    ReplanFn,
+    TouchdownRecord,
+    apply_replan,
+    predict_base_xy,
+    raibert_foothold,
+    rotation_2d,
+)
+from manway.locomotion.leg_ik import LegGeometry
+from manway.locomotion.reference import (
+    Command,
+    GaitReference,
+    as_foot_positions,
+    measured_base,
+)
+from manway.locomotion.swing import SwingTrajectory
+from manway.robot_description import FEET
+from manway.types import RobotState
+
+__all__ = ["TROT_PAIRS", "Trot", "TrotParams"]
+
+#: The diagonal pairs, in the order they swing.
+TROT_PAIRS: tuple[tuple[str, str], tuple[str, str]] = (("FR", "RL"), ("FL", "RR"))
+
+
+def _check(name: str, value: float, lower: float = 0.0, strict: bool = True) -> None:
+    ok = math.isfinite(value) and (value > lower if strict else value >= lower)
+    if not ok:
+        raise ConfigError(
+            f"TrotParams.{name} must be a finite number {'>' if strict else '>='} "
+            f"{lower}. Got {value!r}"
+        )
+
+
+@dataclass(frozen=True)
+class TrotParams:
+    """Trot parameters (SI units).
+
+    period_s: T, one stride (both pairs swing once), s.
+    duty_factor: D, stance fraction of the period, 1/2 < D < 1 (D > 1/2 gives the double
+        supports in which the gait may change).
+    swing_height_m: apex of the swing above the higher of lift-off and touchdown, m.
+    raibert: the foothold rule's gain and offset limit.
+    max_speed_mps, max_yaw_rate_radps: the command is limited to these.
+    max_acceleration_mps2, max_yaw_acceleration_radps2: how fast the base reference velocity
+        approaches the command.
+    height_range_m: the commanded height H is clipped to this (min, max), m.
+    max_height_rate_mps: the reference height approaches H at most this fast, m/s.
+
+    Defaults: T = 0.45 s and D = 0.6 give 0.18 s swings, 0.27 s stances and 45 ms double
+    supports; a 0.07 m apex clears tray edges and small obstacles, and the swing's peak vertical
+    acceleration (5.77 h / (T_sw / 2)^2, about 50 m/s^2) stays within what the A1's light legs
+    track at a 1 kHz whole-body QP. At 0.3 m/s the foot moves +-4 cm about the hip point.
+    """
+
+    period_s: float = 0.45
+    duty_factor: float = 0.6
+    swing_height_m: float = 0.07
+    raibert: RaibertParams = field(default_factory=RaibertParams)
+    max_speed_mps: float = 0.5
+    max_yaw_rate_radps: float = 1.0
+    max_acceleration_mps2: float = 1.5
+    max_yaw_acceleration_radps2: float = 3.0
+    height_range_m: tuple[float, float] = (0.20, 0.30)
+    max_height_rate_mps: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check("period_s", self.period_s)
+        if not (math.isfinite(self.duty_factor) and 0.5 < self.duty_factor < 1.0):
+            raise ConfigError(
+                f"TrotParams.duty_factor must be in (0.5, 1). Got {self.duty_factor!r}"
+            )
+        _check("swing_height_m", self.swing_height_m, strict=False)
+        for name in ("max_speed_mps", "max_yaw_rate_radps"):
+            _check(name, getattr(self, name), strict=False)
+        for name in ("max_acceleration_mps2", "max_yaw_acceleration_radps2", "max_height_rate_mps"):
+            _check(name, getattr(self, name))
+        lo, hi = self.height_range_m
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
+            raise ConfigError(
+                f"TrotParams.height_range_m must be (min, max) with "
+                f"0 < min <= max. Got {self.height_range_m!r}"
+            )
+
+    @property
+    def stance_duration_s(self) -> float:
+        """D T, s."""
+        return self.duty_factor * self.period_s
+
+    @property
+    def swing_duration_s(self) -> float:
+        """(1 - D) T, s."""
+        return (1.0 - self.duty_factor) * self.period_s
+
+    @property
+    def double_support_s(self) -> float:
+        """(D - 1/2) T, s: each of the two all-feet-down intervals per period."""
+        return (self.duty_factor - 0.5) * self.period_s
+
+
+def _clip(value: float, limit: float) -> float:
+    return min(max(value, -limit), limit)
+
+
+class Trot:
+    """Diagonal trot. Call :meth:`start` once, then :meth:`step` every tick.
+
+    Args:
+        params: timing, swing and limits.
+        geometry: leg geometry (hip points, foot radius).
+        replan: optional foothold re-planner, applied to each touchdown when it is planned.
+
+    Attributes:
+        touchdowns: every planned touchdown, planned and re-planned (x, y), in planning order.
+    """
+
+    name = "trot"
+
+    def __init__(
+        self,
+        params: TrotParams | None = None,
+        geometry: LegGeometry | None = None,
+        replan: ReplanFn | None = None,
+    ) -> None:
+        self.params = params if params is not None else TrotParams()
+        self.geometry = geometry if geometry is not None else LegGeometry()
+        self.replan = replan
+        self.touchdowns: list[TouchdownRecord] = []
+        self._neutral = {foot: self.geometry.neutral_xy_trunk(foot) for foot in FEET}
+        self._started = False
+
+    def start(self, previous: GaitReference) -> None:
+        """Take over the base state and the (all in contact) feet of ``previous`` at its time."""
+        if not previous.all_in_contact:
+            raise CommandError(
+                f"the trot can only start with all feet in contact; "
+                f"{previous.swing_feet} are in swing at t = {previous.t}"
+            )
+        self._t0 = self._t_prev = previous.t
+        self._ground_z = float(np.mean(previous.foot_position_world[:, 2]))
+        self._ground_z -= self.geometry.foot_radius_m
+        self._p_xy = previous.base_position_world[:2].copy()
+        self._yaw = previous.base_yaw
+        self._height = float(previous.base_position_world[2]) - self._ground_z
+        self._v_body = rotation_2d(self._yaw).T @ previous.base_velocity_world[:2]
+        self._wz = previous.base_yaw_rate
+        self._stance = previous.foot_position_world.copy()
+        self._swing: dict[int, SwingTrajectory] = {}
+        self._swing_id: list[int | None] = [None] * len(FEET)
+        self._started = True
+
+    def step(
+        self, t: float, command: Command, state: RobotState, foot_positions_world: np.ndarray
+    ) -> GaitReference:
+        """The trot reference at time t (s, non-decreasing).
+
+        Args:
+            command: the desired Xi(H, vx, vy, wz), limited by the params.
+            state: the measured state (its base velocity feeds the Raibert rule).
+            foot_positions_world: measured foot centres (4, 3), world, m. At touchdown a
+                foot's stance position is latched at its measured (x, y), on the ground (z one
+                foot radius above the gait's ground height).
+        """
+        if not self._started:
+            raise CommandError("Trot.step called before Trot.start")
+        dt = t - self._t_prev
+        if not (math.isfinite(t) and dt >= 0.0):
+            raise CommandError(
+                f"time must be finite and non-decreasing: t = {t!r} after {self._t_prev!r}"
+            )
+        feet_measured = as_foot_positions(foot_positions_world)
+        p = self.params
+        cmd = command.limited(p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m)
+        self._t_prev = t
+
+        dh = _clip(cmd.height - self._height, p.max_height_rate_mps * dt)
+        self._height += dh
+        dv = cmd.velocity_body - self._v_body
+        norm = float(np.linalg.norm(dv))
+        if norm > p.max_acceleration_mps2 * dt:
+            dv *= p.max_acceleration_mps2 * dt / norm
+        self._v_body = self._v_body + dv
+        dwz = _clip(cmd.wz - self._wz, p.max_yaw_acceleration_radps2 * dt)
+        self._wz += dwz
+        self._p_xy, self._yaw = predict_base_xy(self._p_xy, self._yaw, self._v_body, self._wz, dt)
+
+        rot = rotation_2d(self._yaw)
+        v_xy = rot @ self._v_body
+        inv_dt = 1.0 / dt if dt > 0.0 else 0.0
+        a_xy = rot @ (dv * inv_dt) + self._wz * np.array([-v_xy[1], v_xy[0]])
+
+        _, _, v_measured, _ = measured_base(state)
+        positions = self._stance.copy()
+        velocities = np.zeros((4, 3))
+        accelerations = np.zeros((4, 3))
+        in_contact = np.ones(4, dtype=bool)
+        touchdown: dict[str, np.ndarray] = {}
+        phase = "double_support"
+        period = p.period_s
+        cycle = math.floor((t - self._t0) / period)
+        u = (t - self._t0) - cycle * period
+        for j, pair in enumerate(TROT_PAIRS):
+            liftoff = j * 0.5 * period + p.double_support_s
+            swinging = liftoff <= u < liftoff + p.swing_duration_s
+            if swinging:
+                phase = f"swing_{pair[0]}_{pair[1]}"
+            for foot in pair:
+                i = FEET.index(foot)
+                if swinging:
+                    swing_id = 2 * cycle + j
+                    if self._swing_id[i] != swing_id:
+                        self._swing_id[i] = swing_id
+                        self._swing[i] = self._plan_swing(
+                            foot,
+                            self._t0 + cycle * period + liftoff,
+                            t,
+                            cmd,
+                            v_xy,
+                            v_measured[:2],
+                        )
+                    swing = self._swing[i]
+                    positions[i], velocities[i], accelerations[i] = swing.evaluate(t)
+                    in_contact[i] = False
+                    touchdown[foot] = swing.end_world
+                elif i in self._swing:
+                    del self._swing[i]
+                    self._stance[i, :2] = feet_measured[i, :2]
+                    self._stance[i, 2] = self._ground_z + self.geometry.foot_radius_m
+                    positions[i] = self._stance[i]
+
+        return GaitReference(
+            t=t,
+            gait=self.name,
+            phase=phase,
+            base_position_world=np.array([*self._p_xy, self._ground_z + self._height]),
+            base_yaw=self._yaw,
+            base_velocity_world=np.array([*v_xy, dh * inv_dt]),
+            base_yaw_rate=self._wz,
+            base_acceleration_world=np.array([*a_xy, 0.0]),
+            base_yaw_acceleration=dwz * inv_dt,
+            in_contact=in_contact,
+            foot_position_world=positions,
+            foot_velocity_world=velocities,
+            foot_acceleration_world=accelerations,
+            touchdown_world=touchdown,
+        )
+
+    def _plan_swing(
+        self,
+        foot: str,
+        t_liftoff: float,
+        t: float,
+        cmd: Command,
+        v_ref_xy: np.ndarray,
+        v_measured_xy: np.ndarray,
+    ) -> SwingTrajectory:
+        """Plan the touchdown (Raibert, then the re-planner) and the swing curve to it."""
+        p = self.params
+        t_touchdown = t_liftoff + p.swing_duration_s
+        base_td, yaw_td = predict_base_xy(
+            self._p_xy, self._yaw, cmd.velocity_body, cmd.wz, t_touchdown - t
+        )
+        hip_td = base_td + rotation_2d(yaw_td) @ self._neutral[foot]
+        planned = raibert_foothold(
+            p.raibert, hip_td, base_td, p.stance_duration_s, v_measured_xy, v_ref_xy, cmd.wz
+        )
+        safe = apply_replan(self.replan, foot, planned)
+        self.touchdowns.append(TouchdownRecord(foot, t_liftoff, t_touchdown, planned, safe))
+        end = np.array([*safe, self._ground_z + self.geometry.foot_radius_m])
+        i = FEET.index(foot)
+        return SwingTrajectory(
+            t_liftoff, p.swing_duration_s, self._stance[i], end, p.swing_height_m
+        )

@@ -1,0 +1,57 @@
+"""Kinematic roll-outs for the gait tests: the robot tracks every reference exactly.
+
+Not a test module: the measured state and feet of tick k are the reference of tick k - 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from manway.locomotion import Command, GaitReference, LegGeometry, Locomotion
+from manway.robot_description import FEET
+from manway.types import RobotState
+
+STANDING_HEIGHT = 0.2686
+
+
+def standing_feet() -> np.ndarray:
+    """Foot centres (4, 3) of the robot standing at the origin, world, m."""
+    g = LegGeometry()
+    return np.array([[*g.neutral_xy_trunk(f), g.foot_radius_m] for f in FEET])
+
+
+def standing_state() -> RobotState:
+    q = np.zeros(24)
+    q[2], q[6] = STANDING_HEIGHT, 1.0
+    return RobotState(q=q, v=np.zeros(23), t=0.0)
+
+
+def tracked_state(ref: GaitReference) -> RobotState:
+    """The state of a robot whose base is exactly at the reference (joints left at zero)."""
+    q, v = np.zeros(24), np.zeros(23)
+    q[0:3], q[3:7] = ref.base_position_world, ref.base_quaternion_xyzw
+    v[0:3] = ref.base_rotation.T @ ref.base_velocity_world
+    v[5] = ref.base_yaw_rate
+    return RobotState(q=q, v=v, t=ref.t)
+
+
+def rollout(
+    locomotion: Locomotion,
+    command: Command | Callable[[float], Command],
+    h_gait: float | Callable[[float], float],
+    duration_s: float,
+    dt: float = 2e-3,
+) -> list[GaitReference]:
+    """References at t = 0, dt, ..., duration_s; command and h_gait may depend on time."""
+    state, feet = standing_state(), standing_feet()
+    refs = []
+    for k in range(int(round(duration_s / dt)) + 1):
+        t = k * dt
+        cmd = command(t) if callable(command) else command
+        h = h_gait(t) if callable(h_gait) else h_gait
+        ref = locomotion.step(t, cmd, state, feet, h)
+        refs.append(ref)
+        state, feet = tracked_state(ref), ref.foot_position_world.copy()
+    return refs

@@ -1,0 +1,146 @@
+"""The quasi-static crawl, rolled out kinematically (the robot tracks the reference exactly)."""
+
+import numpy as np
+import pytest
+
+from manway.errors import CommandError, ConfigError
+from manway.locomotion import (
+    CRAWL_ORDER,
+    Command,
+    Crawl,
+    CrawlParams,
+    GaitReference,
+    Locomotion,
+    SelectorParams,
+    a1_legs,
+    support_margin,
+)
+from manway.locomotion.reference import yaw_rotation
+from manway.robot_description import FEET
+
+from .kinematic import STANDING_HEIGHT, rollout, standing_feet, standing_state
+
+DT = 2e-3
+PARAMS = CrawlParams()
+
+
+def _crawl(replan=None) -> Locomotion:
+    return Locomotion(crawl=PARAMS, selector=SelectorParams(initial_gait="crawl"), replan=replan)
+
+
+def _com_xy(ref: GaitReference) -> np.ndarray:
+    offset = np.array([*PARAMS.com_offset_body_m, 0.0])
+    return (ref.base_position_world + yaw_rotation(ref.base_yaw) @ offset)[:2]
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """10 s at 0.1 m/s (h_gait < 0 throughout: the selector never leaves the crawl)."""
+    loco = _crawl()
+    return loco, rollout(loco, Command(height=STANDING_HEIGHT, vx=0.1), -1.0, 10.0, DT)
+
+
+def test_support_margin():
+    tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    assert support_margin([0.25, 0.25], tri) == pytest.approx(0.25)
+    assert support_margin([0.25, 0.25], tri[::-1]) == pytest.approx(0.25)  # either winding
+    assert support_margin([0.5, -0.1], tri) == pytest.approx(-0.1)
+    assert support_margin([0.6, 0.6], tri) == pytest.approx(-0.2 / np.sqrt(2))
+
+
+def test_never_two_feet_in_the_air_and_the_order_is_fl_rr_fr_rl(walk):
+    _, refs = walk
+    swinging = [r.swing_feet for r in refs]
+    assert max(len(s) for s in swinging) == 1
+    legs = [s[0] for k, s in enumerate(swinging) if s and (k == 0 or swinging[k - 1] != s)]
+    cycles = len(legs) // 4
+    assert cycles >= 3
+    assert legs[: 4 * cycles] == list(CRAWL_ORDER) * cycles
+
+
+def test_com_stays_inside_the_support_triangle_with_the_margin_while_a_leg_swings(walk):
+    _, refs = walk
+    margins = []
+    for r in refs:
+        if not r.all_in_contact:
+            triangle = r.foot_position_world[r.in_contact, :2]
+            margins.append(support_margin(_com_xy(r), triangle))
+            np.testing.assert_array_equal(r.base_velocity_world, 0.0)  # quasi-static
+    assert len(margins) > 1000
+    assert min(margins) >= PARAMS.margin_m - 1e-9
+
+
+def test_mean_velocity_and_stride_follow_the_command(walk):
+    _, refs = walk
+    t = np.array([r.t for r in refs])
+    p = np.array([r.base_position_world for r in refs])
+    cycle = PARAMS.cycle_duration_s
+    a, b = np.searchsorted(t, cycle - 1e-9), np.searchsorted(t, 4 * cycle - 1e-9)
+    np.testing.assert_allclose((p[b] - p[a]) / (t[b] - t[a]), [0.1, 0.0, 0.0], atol=1e-6)
+    assert (p[-1, 0] - p[0, 0]) / t[-1] == pytest.approx(0.1, rel=0.05)
+    feet_a, feet_b = refs[a].foot_position_world, refs[a + round(cycle / DT)].foot_position_world
+    np.testing.assert_allclose(feet_b[:, 0] - feet_a[:, 0], 0.1 * cycle, atol=1e-5)
+
+
+def test_feet_stay_reachable(walk):
+    legs = a1_legs()
+    _, refs = walk
+    for r in refs[::5]:
+        for i, foot in enumerate(FEET):
+            p_body = r.base_rotation.T @ (r.foot_position_world[i] - r.base_position_world)
+            assert legs[foot].reachable(p_body), (r.t, foot)
+
+
+def test_turning_and_sideways_crawl_keeps_the_margin_and_the_yaw_rate():
+    refs = rollout(_crawl(), Command(height=0.25, vx=0.05, vy=0.03, wz=0.2), -1.0, 7.2, 4e-3)
+    for r in refs:
+        if not r.all_in_contact:
+            triangle = r.foot_position_world[r.in_contact, :2]
+            assert support_margin(_com_xy(r), triangle) >= PARAMS.margin_m - 1e-9
+    cycle = PARAMS.cycle_duration_s
+    t = np.array([r.t for r in refs])
+    a, b = np.searchsorted(t, cycle - 1e-9), np.searchsorted(t, 3 * cycle - 1e-9)
+    assert (refs[b].base_yaw - refs[a].base_yaw) / (t[b] - t[a]) == pytest.approx(0.2)
+    assert refs[-1].base_position_world[2] == pytest.approx(0.25)
+
+
+def test_speed_is_limited_to_the_longest_stride():
+    refs = rollout(_crawl(), Command(height=STANDING_HEIGHT, vx=1.0), -1.0, 3 * 2.4, 4e-3)
+    cycle = PARAMS.cycle_duration_s
+    t = np.array([r.t for r in refs])
+    a, b = np.searchsorted(t, cycle - 1e-9), np.searchsorted(t, 3 * cycle - 1e-9)
+    dx = refs[b].base_position_world[0] - refs[a].base_position_world[0]
+    assert dx / (t[b] - t[a]) == pytest.approx(PARAMS.max_speed_mps, rel=1e-4)
+
+
+def test_replan_hook_is_applied_and_recorded():
+    def replan(foot, xy):
+        return xy + [0.02, 0.0]
+
+    loco = _crawl(replan)
+    refs = rollout(loco, Command(height=STANDING_HEIGHT, vx=0.1), -1.0, 5.0, DT)
+    records = loco.touchdowns
+    assert [r.foot for r in records[:8]] == list(CRAWL_ORDER) * 2
+    t = np.array([r.t for r in refs])
+    for rec in records:
+        np.testing.assert_allclose(rec.safe_xy, rec.planned_xy + [0.02, 0.0])
+        if rec.t_touchdown < t[-1]:
+            k = int(np.searchsorted(t, rec.t_touchdown + 1e-9))
+            got = refs[k].foot_position_world[FEET.index(rec.foot), :2]
+            np.testing.assert_allclose(got, rec.safe_xy, atol=1e-5)
+
+
+def test_misuse_raises():
+    with pytest.raises(ConfigError, match="shift_duration_s"):
+        CrawlParams(shift_duration_s=0.0)
+    with pytest.raises(ConfigError, match="margin_m"):
+        CrawlParams(margin_m=-0.01)
+    with pytest.raises(ConfigError, match="com_offset_body_m"):
+        CrawlParams(com_offset_body_m=(0.0, float("nan")))
+    crawl = Crawl()
+    with pytest.raises(CommandError, match="before Crawl.start"):
+        crawl.step(0.0, Command(0.27), standing_state(), standing_feet())
+    start = GaitReference.standing(0.0, "crawl", np.array([0, 0, 0.27]), 0.0, standing_feet())
+    crawl.start(start)
+    with pytest.raises(CommandError, match="foot_positions_world"):
+        crawl.step(0.0, Command(0.27), standing_state(), standing_feet()[:3])
