@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from manway.errors import CommandError, ConfigError
 from manway.locomotion.footholds import (
@@ -56,7 +57,17 @@ CRAWL_ORDER: tuple[str, ...] = ("FL", "RR", "FR", "RL")
 class CrawlParams:
     """Crawl parameters (SI units).
 
-    shift_duration_s: T_shift, body shift before each swing, s.
+    shift_duration_s: T_shift, the shortest body shift before each swing, s. A longer shift
+        is taken when the base must move far (see max_shift_acceleration_mps2).
+    max_lead_m: how far the nominal (commanded) base may run ahead of the base the support
+        triangle allows, m.
+    zmp_margin_m: least distance of the ZMP inside the four feet's polygon during a shift, m.
+        A rest-to-rest quintic over d metres peaks at a = 5.77 d / T^2, and while decelerating
+        at a the ZMP runs a H / g ahead of the CoM; with m the distance from the CoM target to the
+        four feet's polygon along the shift's direction,
+        T_shift = max(shift_duration_s, sqrt(5.77 d H / (g (m - zmp_margin)))).
+        Normal steps keep the nominal T_shift; a long shift towards nearby feet (a foothold
+        held back by the manway, say) is slowed down instead of tipping the robot over them.
     swing_duration_s: T_swing, one leg's swing, s.
     swing_height_m: swing apex above the higher of lift-off and touchdown, m.
     margin_m: the CoM's least distance inside every edge of the support triangle, m.
@@ -74,6 +85,8 @@ class CrawlParams:
     """
 
     shift_duration_s: float = 0.4
+    zmp_margin_m: float = 0.015
+    max_lead_m: float = 0.06
     swing_duration_s: float = 0.2
     swing_height_m: float = 0.06
     margin_m: float = 0.03
@@ -83,7 +96,13 @@ class CrawlParams:
     height_range_m: tuple[float, float] = (0.20, 0.30)
 
     def __post_init__(self) -> None:
-        for name in ("shift_duration_s", "swing_duration_s", "max_stride_m"):
+        for name in (
+            "shift_duration_s",
+            "swing_duration_s",
+            "max_stride_m",
+            "zmp_margin_m",
+            "max_lead_m",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"CrawlParams.{name} must be a finite number > 0. Got {value!r}")
@@ -118,6 +137,26 @@ class CrawlParams:
     def max_speed_mps(self) -> float:
         """max_stride_m / cycle_duration_s, m/s."""
         return self.max_stride_m / self.cycle_duration_s
+
+
+_GRAVITY = 9.81
+
+
+def _ray_exit(point: np.ndarray, direction: np.ndarray, feet_xy: np.ndarray) -> float:
+    """Distance (m) from ``point`` along ``direction`` to the boundary of the feet's convex hull
+    (0 if the point is outside it or the direction is zero)."""
+    norm = float(np.linalg.norm(direction))
+    if norm < 1e-9:
+        return math.inf
+    u = direction / norm
+    hull = ConvexHull(feet_xy)
+    normals, offsets = hull.equations[:, :2], hull.equations[:, 2]
+    inside = normals @ point + offsets
+    if np.any(inside > 0.0):
+        return 0.0
+    rate = normals @ u
+    ahead = rate > 1e-12
+    return float(np.min(-inside[ahead] / rate[ahead])) if np.any(ahead) else math.inf
 
 
 def _edges(triangle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -202,7 +241,9 @@ class Crawl:
                 f"the crawl can only start with all feet in contact; "
                 f"{previous.swing_feet} are in swing at t = {previous.t}"
             )
-        self._t0 = self._t_prev = previous.t
+        self._t_prev = previous.t
+        self._step_start = previous.t
+        self._shift_s = self.params.shift_duration_s
         self._ground_z = float(np.mean(previous.foot_position_world[:, 2]))
         self._ground_z -= self.geometry.foot_radius_m
         self._nominal_xy = previous.base_position_world[:2].copy()
@@ -247,32 +288,34 @@ class Crawl:
             self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, dt
         )
 
-        t_step = p.step_duration_s
-        k = math.floor((t - self._t0) / t_step)
-        u = (t - self._t0) - k * t_step
-        leg = CRAWL_ORDER[k % len(CRAWL_ORDER)]
-        i = FEET.index(leg)
-        if k != self._step:
+        if self._step is None:
+            self._step = 0
+            self._plan_shift(t, self._step_start, FEET.index(CRAWL_ORDER[0]), cmd)
+        elif t - self._step_start >= self._shift_s + p.swing_duration_s:
             if self._swing is not None:
                 self._stance[self._swing_leg, :2] = feet_measured[self._swing_leg, :2]
                 self._stance[self._swing_leg, 2] = self._ground_z + self.geometry.foot_radius_m
                 self._swing = None
-            self._step = k
-            self._plan_shift(t, self._t0 + k * t_step, i, cmd)
+            self._step_start += self._shift_s + p.swing_duration_s
+            self._step += 1
+            leg_next = CRAWL_ORDER[self._step % len(CRAWL_ORDER)]
+            self._plan_shift(t, self._step_start, FEET.index(leg_next), cmd)
+        k = self._step
+        u = t - self._step_start
+        leg = CRAWL_ORDER[k % len(CRAWL_ORDER)]
+        i = FEET.index(leg)
 
         positions = self._stance.copy()
         velocities = np.zeros((4, 3))
         accelerations = np.zeros((4, 3))
         in_contact = np.ones(4, dtype=bool)
         touchdown: dict[str, np.ndarray] = {}
-        if u < p.shift_duration_s:
+        if u < self._shift_s:
             phase = f"shift_{leg}"
         else:
             phase = f"swing_{leg}"
             if self._swing is None:
-                self._swing = self._plan_swing(
-                    leg, self._t0 + k * t_step + p.shift_duration_s, t, cmd
-                )
+                self._swing = self._plan_swing(leg, self._step_start + self._shift_s, t, cmd)
                 self._swing_leg = i
             positions[i], velocities[i], accelerations[i] = self._swing.evaluate(t)
             in_contact[i] = False
@@ -306,9 +349,20 @@ class Crawl:
         offset = rotation_2d(yaw) @ self._com_offset
         support = np.delete(self._stance[:, :2], swing_index, axis=0)
         com = _into_triangle(base_xy + offset, support, p.margin_m)
+        # Where the feet cannot follow the command (a re-planned foothold held back by the
+        # manway), the nominal base is kept within max_lead_m of the feasible one instead of
+        # running away from it; the normal sway into each triangle is well inside that lead.
+        lead = base_xy - (com - offset)
+        excess = float(np.linalg.norm(lead)) - p.max_lead_m
+        if excess > 0.0:
+            self._nominal_xy = self._nominal_xy - lead * (excess / (excess + p.max_lead_m))
         x1 = np.array([*(com - offset), self._ground_z + cmd.height, yaw])
-        duration = max(t_step_start + p.shift_duration_s - t, 1e-6)
-        self._shift = Quintic(t, duration, x0, v0, a0, x1, np.zeros(4), np.zeros(4))
+        distance = float(np.linalg.norm(x1[:2] - x0[:2]))
+        room = max(_ray_exit(com, x1[:2] - x0[:2], self._stance[:, :2]) - p.zmp_margin_m, 0.005)
+        needed = math.sqrt(5.77 * distance * cmd.height / (_GRAVITY * room))
+        self._shift_s = max(p.shift_duration_s - (t - t_step_start), needed, 1e-6)
+        self._shift = Quintic(t, self._shift_s, x0, v0, a0, x1, np.zeros(4), np.zeros(4))
+        self._shift_s += t - t_step_start
 
     def _plan_swing(self, leg: str, t_liftoff: float, t: float, cmd: Command) -> SwingTrajectory:
         """Plan the touchdown (Raibert point of the nominal base, then the re-planner)."""

@@ -269,7 +269,9 @@ def joint_targets(
     for i, foot in enumerate(FEET):
         r_world = reference.foot_position_world[i] - reference.base_position_world
         v_rel = reference.foot_velocity_world[i] - reference.base_velocity_world
-        v_rel -= np.cross(omega, r_world)
+        # omega = (0, 0, wz): omega x r written out (np.cross costs more than the IK here).
+        v_rel[0] += reference.base_yaw_rate * r_world[1]
+        v_rel[1] -= reference.base_yaw_rate * r_world[0]
         q_leg = legs[foot].ik_clamped(rot.T @ r_world)
         joints_q[3 * i : 3 * i + 3] = q_leg
         joints_v[3 * i : 3 * i + 3] = legs[foot].joint_velocity(q_leg, rot.T @ v_rel)

@@ -61,7 +61,8 @@ class MuJoCoPlant:
         self.actuator_ids = np.array([self.model.actuator(n).id for n in ACTUATED_JOINTS])
         self.effort_limit = self.model.actuator_forcerange[self.actuator_ids, 1].copy()
         self.nu = len(ACTUATED_JOINTS)
-        self._trunk_body = self.model.body("trunk").id
+        self._contacts: list[Contact] = []
+        self._contacts_time = -1.0
         self.reset()
 
     def reset(self, keyframe: str = "standing", q: np.ndarray | None = None) -> RobotState:
@@ -77,6 +78,7 @@ class MuJoCoPlant:
         self.data.qvel[:] = 0.0
         self.hold_current_pose()
         mujoco.mj_forward(self.model, self.data)
+        self._contacts_time = -1.0
         return self.state()
 
     def hold_current_pose(self) -> None:
@@ -95,6 +97,7 @@ class MuJoCoPlant:
         self.data.qvel[:] = v_pin_to_mj(state.q, state.v)
         self.data.time = state.t
         mujoco.mj_forward(self.model, self.data)
+        self._contacts_time = -1.0
 
     def step(self, command: MotorCommand) -> RobotState:
         """Apply one MotorCommand for control_dt_s (``substeps`` physics steps) and measure.
@@ -118,7 +121,12 @@ class MuJoCoPlant:
         return self.data.actuator_force[self.actuator_ids].copy()
 
     def contacts(self) -> list[Contact]:
-        """Active contacts, with the force that geom1's body exerts on geom2's body."""
+        """Active contacts, with the force that geom1's body exerts on geom2's body.
+
+        Computed once per simulation step and cached: callers in one tick share the list.
+        """
+        if self._contacts_time == self.data.time:
+            return self._contacts
         out = []
         m, d = self.model, self.data
         wrench = np.zeros(6)
@@ -141,4 +149,5 @@ class MuJoCoPlant:
                     force_world=force,
                 )
             )
+        self._contacts, self._contacts_time = out, self.data.time
         return out
