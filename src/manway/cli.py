@@ -34,6 +34,45 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_walk(args: argparse.Namespace) -> int:
+    from manway.walk import WalkSpec, run_walk
+
+    spec = WalkSpec(gait=args.gait, vx=args.vx, vy=args.vy, wz=args.wz, seconds=args.seconds)
+    metrics = run_walk(spec, args.out, video=not args.no_video)
+    print(json.dumps(metrics, indent=2))
+    return 1 if metrics["fell"] else 0
+
+
+def _cmd_plot_reduced(args: argparse.Namespace) -> int:
+    from manway.safety.reduced_sim import plot_reduced_scenario
+
+    metrics = plot_reduced_scenario(args.out)
+    print(json.dumps(metrics, indent=2, default=float))
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import tomllib
+
+    from manway.errors import ConfigError
+
+    try:
+        kind = tomllib.loads(args.experiment.read_text()).get("experiment", "approach")
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"cannot read {args.experiment}: {exc}") from None
+    if kind == "approach":
+        from manway.experiment import load_approach, run_approach
+
+        config = load_approach(args.experiment, args.set)
+        result = run_approach(config, args.out, progress=not args.quiet)
+        metrics = {k: v for k, v in result.metrics.items() if k != "config"}
+    else:
+        raise ConfigError(f"{args.experiment}: unknown experiment {kind!r}")
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {args.out}/metrics.json, fig8.png" + (", run.mp4" if config.output.video else ""))
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="manway", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -48,12 +87,47 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=960)
     p.add_argument("--height", type=int, default=720)
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("walk", help="walk one gait at a constant command in MuJoCo")
+    p.add_argument("--gait", choices=["trot", "crawl"], default="trot")
+    p.add_argument("--vx", type=float, default=0.3, help="m/s, body frame")
+    p.add_argument("--vy", type=float, default=0.0, help="m/s, body frame")
+    p.add_argument("--wz", type=float, default=0.0, help="rad/s")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--out", type=Path, default=Path("out/walk"))
+    p.add_argument("--no-video", action="store_true")
+    p.set_defaults(func=_cmd_walk)
+
+    p = sub.add_parser("run", help="run an experiment file (experiments/*.toml)")
+    p.add_argument("experiment", type=Path)
+    p.add_argument("--out", type=Path, default=Path("out/run"))
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a parameter, VALUE read as TOML (e.g. manway.center=[0.6,0.1])",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("plot", help="figures that need no simulator")
+    plot = p.add_subparsers(dest="figure", required=True)
+    r = plot.add_parser("reduced", help="the paper's scenario on the reduced model alone")
+    r.add_argument("--out", type=Path, default=Path("reduced.png"))
+    r.set_defaults(func=_cmd_plot_reduced)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from manway.errors import ManwayError
+
     args = _parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except ManwayError as exc:
+        print(f"manway: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
