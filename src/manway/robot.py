@@ -53,13 +53,19 @@ class RobotModel:
         self.model: pin.Model = pin.buildModelFromMJCF(str(self.mjcf_path))
         self.data: pin.Data = self.model.createData()
         self.feet = FEET
-        self.foot_frames = tuple(self.model.getFrameId(name) for name in FOOT_SITES)
-        self.roller_frames = tuple(self.model.getFrameId(name) for name in ROLLER_SITES)
+        self.foot_frames = tuple(self._frame_id(name) for name in FOOT_SITES)
+        self.roller_frames = tuple(self._frame_id(name) for name in ROLLER_SITES)
         self.actuated_joints = ACTUATED_JOINTS
         self.limits = self._read_limits()
         ids = [self.model.getJointId(n) for n in ACTUATED_JOINTS]
         self.actuated_v_index = np.array([self.model.joints[i].idx_v for i in ids])
         self.actuated_q_index = np.array([self.model.joints[i].idx_q for i in ids])
+
+    def _frame_id(self, name: str) -> int:
+        # getFrameId returns nframes for a missing name; a stale MJCF must fail loudly here.
+        if not self.model.existFrame(name):
+            raise ValueError(f"{self.mjcf_path} has no site {name!r}: regenerate the MJCF")
+        return self.model.getFrameId(name)
 
     def _read_limits(self) -> _Limits:
         mj = mujoco.MjModel.from_xml_path(str(self.mjcf_path))

@@ -269,14 +269,20 @@ class LegKinematics:
         while the smallest singular value sigma_min >= damping_threshold (the exact inverse) and
         lambda^2 = max_damping^2 (1 - (sigma_min / damping_threshold)^2) below it.
         """
-        u, sigma, vt = np.linalg.svd(self.jacobian(q))
+        jac = self.jacobian(q)
+        v = np.asarray(v_foot_trunk, dtype=float)
+        # sigma_min >= |det J| / sigma_max^2 >= |det J| / |J|_F^2: when that bound clears the
+        # threshold the exact inverse applies and the SVD (the costlier part) is skipped.
+        if abs(np.linalg.det(jac)) >= self.damping_threshold * float(np.sum(jac * jac)):
+            return np.linalg.solve(jac, v)
+        u, sigma, vt = np.linalg.svd(jac)
         sigma_min = sigma[-1]
         if sigma_min >= self.damping_threshold:
             lam_sq = 0.0
         else:
             lam_sq = self.max_damping**2 * (1.0 - (sigma_min / self.damping_threshold) ** 2)
         gains = sigma / (sigma * sigma + lam_sq)
-        return vt.T @ (gains * (u.T @ np.asarray(v_foot_trunk, dtype=float)))
+        return vt.T @ (gains * (u.T @ v))
 
 
 def a1_legs(geometry: LegGeometry | None = None, **kwargs: float) -> dict[str, LegKinematics]:
