@@ -58,7 +58,7 @@ def open_column(reach_m: float = 2.0) -> ColumnConfig:
         trays=(TrayConfig(manway=None), TrayConfig(manway=None)),
         column_center=(0.0, 0.0),
         column_radius_m=max(reach_m, 0.5) + 0.8,
-        strip_width_m=0.1,
+        wall=False,  # nothing reaches it, and its collision checks cost a third of a step
     )
 
 

@@ -76,7 +76,7 @@ class ColumnConfig:
     column_radius_m: float = 1.2
     wall: bool = True
     wall_height_m: float = 0.6
-    strip_width_m: float = 0.05
+    strip_width_m: float = 0.1
     start_xy: tuple[float, float] = (0.0, 0.0)
     start_yaw: float = 0.0
 
