@@ -1,0 +1,98 @@
+"""Figures of the experiments, in the layout of the paper's figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.patches import Ellipse, Polygon  # noqa: E402
+
+from manway.robot_description import FEET  # noqa: E402
+
+__all__ = ["plot_fig8"]
+
+_GAIT_COLOURS = {"trot": "tab:blue", "crawl": "tab:red"}
+
+
+def _ellipse_patch(barrier, **kwargs) -> Ellipse:
+    # The barrier's A has eigenvalues 1/a^2, 1/b^2; its first eigenvector gives the a axis.
+    values, vectors = np.linalg.eigh(barrier.A)
+    axes = 1.0 / np.sqrt(values)
+    angle = np.degrees(np.arctan2(vectors[1, 0], vectors[0, 0]))
+    return Ellipse(barrier.center, 2 * axes[0], 2 * axes[1], angle=angle, fill=False, **kwargs)
+
+
+def plot_fig8(result, path: Path) -> None:
+    """(a) leg joint positions over time with re-planned swings marked, (b) planned vs
+    re-planned footholds and the manway, (c) base path coloured by gait with h_path and h_gait."""
+    a = result.log.arrays()
+    t, q = a["t"], a["q"]
+    mission = result.mission
+    fig = plt.figure(figsize=(13, 8))
+    grid = fig.add_gridspec(2, 2, height_ratios=[1, 1.3])
+    ax_a = fig.add_subplot(grid[0, :])
+    for i, leg in enumerate(FEET):
+        for j, part in enumerate(("hip", "thigh", "calf")):
+            ax_a.plot(
+                t,
+                q[:, 7 + 3 * i + j],
+                lw=0.8,
+                label=f"{leg} {part}",
+                ls="-" if leg.endswith("L") else "--",
+            )
+    for r in result.replans:
+        ax_a.axvspan(r.t, r.t + 0.2, color="tab:blue", alpha=0.15, lw=0)
+    ax_a.set_xlabel("t (s)")
+    ax_a.set_ylabel("joint position (rad)")
+    ax_a.set_title("(a) leg joints (solid: left, dashed: right); shaded: re-planned swings")
+    ax_a.legend(ncol=6, fontsize=7, loc="upper right")
+
+    ax_b = fig.add_subplot(grid[1, 0])
+    ax_b.add_patch(
+        Polygon(mission.manway.vertices(), closed=True, color="gold", alpha=0.5, label="manway")
+    )
+    if result.touchdowns_world:
+        td = np.array([p for _, _, p in result.touchdowns_world])
+        ax_b.plot(td[:, 0], td[:, 1], ".", color="0.5", ms=4, label="actual touchdowns")
+    if result.replans:
+        planned = np.array([r.planned for r in result.replans])
+        safe = np.array([r.safe for r in result.replans])
+        ax_b.plot(planned[:, 0], planned[:, 1], "x", color="tab:red", label="planned")
+        ax_b.plot(safe[:, 0], safe[:, 1], "o", mfc="none", color="tab:green", label="re-planned")
+        for p0, p1 in zip(planned, safe, strict=True):
+            ax_b.annotate("", p1, p0, arrowprops={"arrowstyle": "->", "color": "0.4", "lw": 0.6})
+    ax_b.set_aspect("equal")
+    ax_b.set_xlabel("x (m)")
+    ax_b.set_ylabel("y (m)")
+    ax_b.set_title("(b) footholds")
+    ax_b.legend(fontsize=8, loc="upper left")
+
+    ax_c = fig.add_subplot(grid[1, 1])
+    ax_c.add_patch(Polygon(mission.manway.vertices(), closed=True, color="gold", alpha=0.5))
+    ax_c.add_patch(_ellipse_patch(mission.h_path, color="tab:blue", label="h_path = 0"))
+    ax_c.add_patch(_ellipse_patch(mission.h_gait, color="tab:red", ls="--", label="h_gait = 0"))
+    xy = q[:, 0:2]
+    colours = [_GAIT_COLOURS.get(g, "k") for g in a["gait"][1:]]
+    ax_c.add_collection(LineCollection(np.stack([xy[:-1], xy[1:]], axis=1), colors=colours, lw=2))
+    ax_c.plot(*mission.intermediate_world, "s", color="k", label="intermediate")
+    ax_c.plot(*mission.goal_world, "*", color="k", ms=12, label="goal")
+    for gait, colour in _GAIT_COLOURS.items():
+        ax_c.plot([], [], color=colour, lw=2, label=gait)
+    ax_c.set_aspect("equal")
+    ax_c.autoscale_view()
+    lo = np.minimum(xy.min(axis=0), mission.manway.center_array - 0.9) - 0.05
+    hi = np.maximum(xy.max(axis=0), mission.manway.center_array + 0.9) + 0.05
+    ax_c.set_xlim(lo[0], hi[0])
+    ax_c.set_ylim(lo[1], hi[1])
+    ax_c.set_xlabel("x (m)")
+    ax_c.set_ylabel("y (m)")
+    ax_c.set_title("(c) base path, coloured by gait")
+    ax_c.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,125 @@
+"""The paper's experiment 2 end to end in MuJoCo: each safety layer is shown to matter."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from manway.cli import main
+from manway.errors import ConfigError
+from manway.experiment import load_approach, run_approach
+
+EXPERIMENT = Path(__file__).resolve().parents[2] / "experiments" / "approach.toml"
+NO_VIDEO = ["output.video=false"]
+
+
+def _run(overrides: list[str]):
+    return run_approach(load_approach(EXPERIMENT, NO_VIDEO + overrides))
+
+
+def _assert_safe_success(result):
+    m = result.metrics
+    assert not m["fell"], m["fall_reason"]
+    assert m["reached_goal"]
+    assert m["goal_position_error_m"] < 0.05
+    assert m["goal_yaw_error_rad"] < 0.1
+    assert m["min_h_path"] >= 0.0
+    assert m["touchdowns_in_manway"] == 0
+    assert m["feet_into_manway"] == 0
+    # The gait ellipse is entered, so the robot must have switched to the crawl there.
+    switches = [s for s in m["gait_switches"] if s[1:] == ["trot", "crawl"]]
+    assert switches
+    mission = result.mission
+    a = result.log.arrays()
+    for t_switch, _, _ in switches:
+        k = np.searchsorted(a["t"], t_switch)
+        assert mission.h_gait.h(a["q"][k, :2]) < 0.0
+
+
+@pytest.fixture(scope="module")
+def default_run():
+    return _run([])
+
+
+def test_default_experiment_is_safe_and_reaches_the_goal(default_run):
+    _assert_safe_success(default_run)
+    m = default_run.metrics
+    # The left feet are the ones moved out of the manway, as in the paper.
+    assert m["replanned_footholds"] > 0
+    assert m["replanned_by_foot"]["FL"] + m["replanned_by_foot"]["RL"] > 0
+    # Every actual touchdown of the run is outside the manway rectangle.
+    for _, _, p in default_run.touchdowns_world:
+        assert not default_run.mission.manway.contains(p[:2])
+
+
+#: The default filter margin keeps the base far enough from the hole that re-planning only has
+#: to move footholds out of the clearance band round it. With the filter's ellipse closer to the
+#: paper's across the manway, the left feet must be moved out of the hole itself as the robot
+#: passes it: this is the set-up in which re-planning is shown to matter.
+TIGHT = ["safety.filter_margin_m=[0.25, 0.06]", "mission.timeout_s=12.0"]
+
+
+@pytest.fixture(scope="module")
+def tight_runs():
+    return _run(TIGHT + ["safety.replanning=true"]), _run(TIGHT + ["safety.replanning=false"])
+
+
+def test_without_replanning_a_foot_goes_into_the_manway_or_the_robot_falls(tight_runs):
+    with_replanning, without = (r.metrics for r in tight_runs)
+    assert without["touchdowns_in_manway"] > 0 or without["feet_into_manway"] > 0 or without["fell"]
+    assert with_replanning["replanned_footholds"] > 0
+    assert with_replanning["feet_into_manway"] == 0
+    assert not with_replanning["fell"], with_replanning["fall_reason"]
+
+
+def test_without_the_filter_the_base_enters_h_path():
+    m = _run(["safety.filter=false", "mission.timeout_s=12.0"]).metrics
+    assert m["min_h_path"] < 0.0
+
+
+def _rotated(yaw: float) -> list[str]:
+    """The default scene turned by ``yaw`` about the manway's centre: the manway, and the start
+    with it (the intermediate position and the goal are in the manway's frame already)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    start = np.array([0.5, 0.0]) - 0.5 * np.array([c, s])
+    return [f"manway.yaw={yaw}", f"start.position=[{start[0]}, {start[1]}]", f"start.yaw={yaw}"]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        _rotated(0.6),
+        ["start.position=[0.0, 0.1]", "start.yaw=-0.1"],
+        ["manway.center=[0.6, 0.1]"],
+    ],
+    ids=["rotated-manway", "other-start", "other-centre"],
+)
+def test_scenarios(overrides):
+    _assert_safe_success(_run(overrides))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        (["safety.filter=1"], "safety.filter"),
+        (["manway.center=[0.5]"], "manway.center"),
+        (["manway.size=[0.0, 0.56]"], "size_x"),
+        (["mission.goal=[0.0, 0.0]"], "mission.goal"),
+        (["mission.speed_mps=-1"], "speed_mps"),
+        (["safety.colour=3"], "safety.colour"),
+        (["start.yaw=nan"], "start.yaw"),
+    ],
+)
+def test_bad_overrides_name_the_field(overrides, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_approach(EXPERIMENT, overrides)
+
+
+def test_bad_file_and_cli_errors(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('experiment = "approach"\n[safety]\npath_axes = [0.19, -0.31]\n')
+    with pytest.raises(ConfigError, match="path_b"):
+        load_approach(bad)
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "path_b" in capsys.readouterr().err
+    assert main(["run", str(EXPERIMENT), "--set", "manway.yaw=[1]"]) == 2
