@@ -106,7 +106,7 @@ class ArmDesign:
     Positive pitch (rotation about +y) turns the arm downward.
     """
 
-    mount_xyz_m: tuple[float, float, float] = (0.10, 0.0, 0.085)
+    mount_xyz_m: tuple[float, float, float] = (0.12, 0.0, 0.09)
     base_mass_kg: float = 0.35
     upper_m: float = 0.22
     upper_mass_kg: float = 0.40

@@ -115,7 +115,7 @@
           </body>
         </body>
       </body>
-      <body name="arm_base" pos="0.1 0 0.085">
+      <body name="arm_base" pos="0.12 0 0.09">
         <joint name="arm_yaw" type="hinge" axis="0 0 1" range="-1.5708 1.5708" class="arm" />
         <inertial pos="0 0 0" mass="0.35" diaginertia="7e-05 8.166666667e-05 8.166666667e-05" />
         <geom name="arm_base_col" type="cylinder" size="0.03 0.02" class="arm_collision" />
