@@ -269,6 +269,7 @@ def approach_metrics(
         "goal_yaw_error_rad": float(yaw_error),
         "min_h_path": float(np.min(h_path[filter_on])) if np.any(filter_on) else math.nan,
         "min_h_path_whole_run": float(np.min(h_path)),
+        "min_h_path_reference": float(np.min(mission.h_path.h(np.array(mission.p_ref_log)))),
         "touchdowns_in_manway": len(in_manway),
         "touchdowns": len(result.touchdowns_world),
         "feet_into_manway": len(result.manway_entries),

@@ -72,9 +72,12 @@ def test_without_replanning_a_foot_goes_into_the_manway_or_the_robot_falls(tight
     assert not with_replanning["fell"], with_replanning["fall_reason"]
 
 
-def test_without_the_filter_the_base_enters_h_path():
+def test_without_the_filter_the_base_enters_h_path_or_the_robot_falls_in():
+    """Unfiltered, the reduced model's path crosses h_path; the robot follows it until its base
+    enters h_path or, first, a foot goes into the manway and it falls."""
     m = _run(["safety.filter=false", "mission.timeout_s=12.0"]).metrics
-    assert m["min_h_path"] < 0.0
+    assert m["min_h_path_reference"] < 0.0
+    assert m["min_h_path"] < 0.0 or (m["fell"] and m["feet_into_manway"] > 0)
 
 
 def _rotated(yaw: float) -> list[str]:
