@@ -257,8 +257,9 @@ def test_osqp_and_proxsuite_agree_across_states(robot: RobotModel, mask: np.ndar
         state = _moving_state(robot, 10 + seed)
         a, b = (w.solve(state, q_d, np.zeros(robot.nv), mask) for w in solvers)
         assert a.ok and b.ok, (a.reason, b.reason)
-        np.testing.assert_allclose(a.tau, b.tau, atol=1e-5)
-        np.testing.assert_allclose(a.forces_world, b.forces_world, atol=1e-5)
+        # Both solve to ~1e-5 absolute: forces of tens of newtons agree to ~1e-6 relative.
+        np.testing.assert_allclose(a.tau, b.tau, rtol=1e-6, atol=1e-5)
+        np.testing.assert_allclose(a.forces_world, b.forces_world, rtol=1e-6, atol=1e-5)
 
 
 # ---------------------------------------------------------------------------------- fallback
