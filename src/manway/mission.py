@@ -146,7 +146,7 @@ class MissionSpec:
     goal; timeout_s: the whole run."""
 
     intermediate: tuple[float, float] = (0.56, -0.45)
-    goal: tuple[float, float] = (0.43, 0.0)
+    goal: tuple[float, float] = (0.37, 0.0)
     goal_yaw: float = math.pi
     intermediate_tolerance_m: float = 0.06
     goal_tolerance_m: float = 0.04

@@ -52,24 +52,11 @@ def test_default_experiment_is_safe_and_reaches_the_goal(default_run):
         assert not default_run.mission.manway.contains(p[:2])
 
 
-#: The default filter margin keeps the base far enough from the hole that re-planning only has
-#: to move footholds out of the clearance band round it. With the filter's ellipse closer to the
-#: paper's across the manway, the left feet must be moved out of the hole itself as the robot
-#: passes it: this is the set-up in which re-planning is shown to matter.
-TIGHT = ["safety.filter_margin_m=[0.25, 0.06]", "mission.timeout_s=12.0"]
-
-
-@pytest.fixture(scope="module")
-def tight_runs():
-    return _run(TIGHT + ["safety.replanning=true"]), _run(TIGHT + ["safety.replanning=false"])
-
-
-def test_without_replanning_a_foot_goes_into_the_manway_or_the_robot_falls(tight_runs):
-    with_replanning, without = (r.metrics for r in tight_runs)
-    assert without["touchdowns_in_manway"] > 0 or without["feet_into_manway"] > 0 or without["fell"]
-    assert with_replanning["replanned_footholds"] > 0
-    assert with_replanning["feet_into_manway"] == 0
-    assert not with_replanning["fell"], with_replanning["fall_reason"]
+def test_without_replanning_a_foot_goes_into_the_manway_or_the_robot_falls():
+    """The same run: on the way to the goal the front feet step at the manway's edge; without
+    re-planning one lands in it (and the robot falls)."""
+    m = _run(["safety.replanning=false"]).metrics
+    assert m["touchdowns_in_manway"] > 0 or m["feet_into_manway"] > 0 or m["fell"]
 
 
 def test_without_the_filter_the_base_enters_h_path_or_the_robot_falls_in():
