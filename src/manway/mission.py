@@ -7,7 +7,8 @@ Phases (one :class:`ApproachMission` decides which, every tick):
    the integrated velocity as their command. The heading is held at the start yaw.
 2. ``turn``: filter off; turn in place to the goal yaw (facing the manway).
 3. ``final``: walk to the goal on the manway's edge (the pose a descent starts from), filter off.
-4. ``done``: stand still at the goal.
+4. ``done``: hold the goal for ``mission.hold_s`` (the gaits step in place; the position loop of
+   the final phase stays on so that they do not drift off it).
 
 The gait follows h_gait throughout (trot where h_gait >= 0, crawl where < 0).
 
@@ -335,17 +336,16 @@ class ApproachMission:
             self.v_ref = np.zeros(2)
             if abs(wrap_angle(yaw_d - yaw)) < m.yaw_tolerance_rad:
                 self._set_phase(t, "final")
-        if self.phase == "final":
+        if self.phase in ("final", "done"):
+            # Also while done: the gaits step in place and would drift off the goal unheld.
             self.v_ref = self.goto(p, self.goal_world)
             limit = self.speed_limit(gait)
             speed = float(np.linalg.norm(self.v_ref))
             if speed > limit:
                 self.v_ref = self.v_ref * (limit / speed)
-            if np.linalg.norm(p - self.goal_world) < m.goal_tolerance_m:
+            if self.phase == "final" and np.linalg.norm(p - self.goal_world) < m.goal_tolerance_m:
                 self._set_phase(t, "done")
                 self._done_since = t
-        if self.phase == "done":
-            self.v_ref = np.zeros(2)
         self.p_ref_log.append(self.p_ref.copy())
         pull = self.p_ref - self.p_lp if self.phase == "approach" else np.zeros(2)
         v_cmd = self.v_ref + _saturate(m.track_gain * pull, m.track_speed_mps)

@@ -21,7 +21,9 @@ def _assert_safe_success(result):
     m = result.metrics
     assert not m["fell"], m["fall_reason"]
     assert m["reached_goal"]
-    assert m["goal_position_error_m"] < 0.05
+    # Within the goal tolerance (0.04 m) when the hold starts; stepping in place while holding
+    # may move it a little, 2 cm at most.
+    assert m["goal_position_error_m"] < 0.06
     assert m["goal_yaw_error_rad"] < 0.1
     assert m["min_h_path"] >= 0.0
     assert m["touchdowns_in_manway"] == 0
