@@ -163,6 +163,8 @@ class _OsqpBackend(QpBackend):
         # but skip the wrapper's per-call bookkeeping (~45 us a tick, a tenth of the budget).
         self._solver = wrapper._solver
         self._last_good: tuple[np.ndarray, np.ndarray] | None = None
+        self._cold_x = np.zeros(P.shape[0])
+        self._cold_y = np.zeros(K.shape[0])
 
     def solve(self, g, K, lower, upper) -> QpSolution:
         np.take(K, self._flat_index, out=self._values)
@@ -171,6 +173,12 @@ class _OsqpBackend(QpBackend):
         solver.update_data_mat(None, None, self._values, None)
         solver.solve()
         info = solver.info
+        if info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+            # A warm start far from this tick's solution (a contact switch) can stall ADMM at
+            # its iteration cap: retry once from a cold start before reporting a failure.
+            solver.warm_start(np.zeros_like(self._cold_x), np.zeros_like(self._cold_y))
+            solver.solve()
+            info = solver.info
         solution = solver.solution
         solved = info.status_val == osqp.SolverStatus.OSQP_SOLVED
         if solved:
