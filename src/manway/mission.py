@@ -144,7 +144,8 @@ class MissionSpec:
     measured base towards the reduced model's position; track_filter_s: time constant of the
     low-pass filter on the measured position that pull uses (about half a crawl cycle, so the
     crawl's sway into each support triangle is not fed back); hold_s: standing time at the
-    goal; timeout_s: the whole run."""
+    goal, hold_gain (1/s): the position loop that keeps the robot there; timeout_s: the whole
+    run."""
 
     intermediate: tuple[float, float] = (0.56, -0.45)
     goal: tuple[float, float] = (0.37, 0.0)
@@ -161,6 +162,7 @@ class MissionSpec:
     track_speed_mps: float = 0.05
     track_filter_s: float = 1.2
     hold_s: float = 1.0
+    hold_gain: float = 2.0
     timeout_s: float = 90.0
 
     def __post_init__(self) -> None:
@@ -178,6 +180,7 @@ class MissionSpec:
             track_gain=self.track_gain,
             track_speed_mps=self.track_speed_mps,
             track_filter_s=self.track_filter_s,
+            hold_gain=self.hold_gain,
         )
 
 
@@ -281,6 +284,7 @@ class ApproachMission:
         self.desired = SaturatedPD(kp=m.kp, kd=m.kd, v_max=m.speed_mps, nu_max=s.accel_bound)
         self.tie_break = TangentialTieBreak([self.filter_barrier]) if s.tie_break else None
         self.goto = SaturatedP(kp=m.kp / m.kd, v_max=m.speed_mps)
+        self.hold = SaturatedP(kp=m.hold_gain, v_max=m.speed_mps)
         self.intermediate_world = manway.to_world(np.asarray(m.intermediate))
         self.goal_world = manway.to_world(np.asarray(m.goal))
         self.goal_yaw_world = wrap_angle(manway.yaw + m.goal_yaw)
@@ -338,7 +342,7 @@ class ApproachMission:
                 self._set_phase(t, "final")
         if self.phase in ("final", "done"):
             # Also while done: the gaits step in place and would drift off the goal unheld.
-            self.v_ref = self.goto(p, self.goal_world)
+            self.v_ref = (self.goto if self.phase == "final" else self.hold)(p, self.goal_world)
             limit = self.speed_limit(gait)
             speed = float(np.linalg.norm(self.v_ref))
             if speed > limit:
