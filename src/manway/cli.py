@@ -73,6 +73,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_transition_plan(args: argparse.Namespace) -> int:
+    from manway.transition import main_plan
+
+    plan = main_plan(args.direction, args.out, progress=not args.quiet)
+    print(json.dumps(plan.metadata.get("solver", {}), indent=2, default=str))
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="manway", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -110,6 +118,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("transition", help="tray-to-tray transitions (optimal control)")
+    tsub = p.add_subparsers(dest="action", required=True)
+    t = tsub.add_parser("plan", help="solve a transition and save it (default: the shipped plan)")
+    t.add_argument("--direction", choices=["down", "up"], required=True)
+    t.add_argument("--out", type=Path, default=None, help="npz path (default: the shipped plan)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_transition_plan)
 
     p = sub.add_parser("plot", help="figures that need no simulator")
     plot = p.add_subparsers(dest="figure", required=True)

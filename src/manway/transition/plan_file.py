@@ -1,0 +1,202 @@
+"""A transition plan at the controller's rate, and its file format (``.npz`` + ``.json``).
+
+A :class:`TransitionPlan` holds, per 1 ms sample, everything a whole-body tracking controller
+needs, in Pinocchio's conventions (see :mod:`manway.conventions`):
+
+- q (n, nq), v (n, nv), a (n, nv): the cubic spline of :mod:`~.spline`;
+- tau (n, 17): joint torques (legs then arm), N m (N for the extender);
+- forces (n, 5, 3): contact forces on the robot, world frame, at the contact points (a radius
+  below the foot/roller site), in :data:`~.phases.CONTACTS` order; zero when not in contact;
+- active (n, 5) bool: the contact set; phase (n,) the phase index.
+
+and the optimiser's knots (``knot_*``, every 0.1 s) it was resampled from, with ``knot_held``
+(K, 5): the contacts whose position is held on each knot (the stance knots, touch-down and
+lift-off included).
+
+Files: ``<name>.npz`` holds the arrays, ``<name>.json`` the metadata: ``format_version``, the
+direction, the phases, the manway geometry, the model (``mjcf_sha256``: SHA-256 of the MJCF
+text the plan was made with, joint names), the solver statistics and the problem's
+configuration. :func:`load_plan` refuses a plan whose model hash differs from the MJCF in use
+(:class:`StalePlanError`): regenerate it with ``manway transition plan``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from manway.errors import ManwayError
+from manway.robot_description import MJCF_PATH
+from manway.transition.phases import CONTACTS
+
+__all__ = [
+    "FORMAT_VERSION",
+    "PlanFileError",
+    "StalePlanError",
+    "TransitionPlan",
+    "default_plan_path",
+    "load_default_plan",
+    "load_plan",
+    "mjcf_sha256",
+    "save_plan",
+]
+
+#: Version of the file layout; bumped when a field changes meaning or shape.
+FORMAT_VERSION = 1
+
+_ARRAYS = ("t", "q", "v", "a", "tau", "forces", "active", "phase")
+_KNOT_ARRAYS = tuple(f"knot_{name}" for name in _ARRAYS) + ("knot_held",)
+
+
+class PlanFileError(ManwayError):
+    """A plan file that is missing, malformed or of another format version."""
+
+
+class StalePlanError(PlanFileError):
+    """A plan made for another robot model (its MJCF hash differs from the current one)."""
+
+
+def mjcf_sha256(path: Path | str = MJCF_PATH) -> str:
+    """SHA-256 (hex) of an MJCF file's text."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class TransitionPlan:
+    """A transition resampled at ``dt`` (see the module docstring for the arrays)."""
+
+    direction: str
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    forces: np.ndarray
+    active: np.ndarray
+    phase: np.ndarray
+    knot_t: np.ndarray
+    knot_q: np.ndarray
+    knot_v: np.ndarray
+    knot_a: np.ndarray
+    knot_tau: np.ndarray
+    knot_forces: np.ndarray
+    knot_active: np.ndarray
+    knot_phase: np.ndarray
+    knot_held: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = self.t.shape[0]
+        for name in _ARRAYS[1:]:
+            if getattr(self, name).shape[0] != n:
+                raise PlanFileError(
+                    f"plan.{name} has {getattr(self, name).shape[0]} samples, plan.t {n}"
+                )
+        if self.forces.shape[1:] != (len(CONTACTS), 3):
+            raise PlanFileError(
+                f"plan.forces must have shape (n, {len(CONTACTS)}, 3). Got {self.forces.shape}"
+            )
+
+    @property
+    def contacts(self) -> tuple[str, ...]:
+        return CONTACTS
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def index(self, t: float) -> int:
+        """Sample index at time t (s), clamped to the plan."""
+        return int(np.clip(round((t - self.t[0]) / self.dt), 0, self.t.size - 1))
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _paths(path: Path | str) -> tuple[Path, Path]:
+    path = Path(path)
+    base = path.with_suffix("") if path.suffix in (".npz", ".json") else path
+    return base.with_suffix(".npz"), base.with_suffix(".json")
+
+
+def save_plan(plan: TransitionPlan, path: Path | str) -> tuple[Path, Path]:
+    """Write ``<path>.npz`` and ``<path>.json`` (a suffix on ``path`` is ignored)."""
+    npz, meta = _paths(path)
+    npz.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {name: getattr(plan, name) for name in _ARRAYS + _KNOT_ARRAYS}
+    np.savez_compressed(npz, **arrays)
+    metadata = dict(plan.metadata)
+    metadata.update(
+        {
+            "format_version": FORMAT_VERSION,
+            "direction": plan.direction,
+            "dt_s": plan.dt,
+            "contacts": list(CONTACTS),
+            "arrays": sorted(arrays),
+        }
+    )
+    meta.write_text(json.dumps(metadata, indent=1, sort_keys=True, default=_json_default) + "\n")
+    return npz, meta
+
+
+def load_plan(path: Path | str, mjcf_path: Path | str | None = MJCF_PATH) -> TransitionPlan:
+    """Read a plan written by :func:`save_plan`.
+
+    Args:
+        path: the ``.npz`` or ``.json`` file, or their common stem.
+        mjcf_path: the model the plan must have been made with; None skips the check.
+
+    Raises:
+        PlanFileError: a file is missing or of another format version.
+        StalePlanError: the plan's ``mjcf_sha256`` is not the hash of ``mjcf_path``.
+    """
+    npz, meta = _paths(path)
+    for p in (npz, meta):
+        if not p.is_file():
+            raise PlanFileError(f"plan file {p} does not exist")
+    metadata = json.loads(meta.read_text())
+    version = metadata.get("format_version")
+    if version != FORMAT_VERSION:
+        raise PlanFileError(f"{meta}: format_version {version!r}, this code reads {FORMAT_VERSION}")
+    if mjcf_path is not None:
+        expected = mjcf_sha256(mjcf_path)
+        found = metadata.get("model", {}).get("mjcf_sha256")
+        if found != expected:
+            raise StalePlanError(
+                f"{npz.name} was planned for a robot model with MJCF hash {found}, but "
+                f"{Path(mjcf_path).name} hashes to {expected}: the plan is stale; regenerate "
+                f"it with `manway transition plan --direction {metadata.get('direction')}`"
+            )
+    with np.load(npz) as data:
+        missing = [name for name in _ARRAYS + _KNOT_ARRAYS if name not in data]
+        if missing:
+            raise PlanFileError(f"{npz}: missing arrays {missing}")
+        arrays = {name: data[name] for name in _ARRAYS + _KNOT_ARRAYS}
+    return TransitionPlan(
+        direction=metadata["direction"], dt=float(metadata["dt_s"]), metadata=metadata, **arrays
+    )
+
+
+def default_plan_path(direction: str) -> Path:
+    """Stem of the shipped plan of ``direction`` (``manway/data/transition_<direction>``)."""
+    if direction not in ("down", "up"):
+        raise PlanFileError(f"direction must be 'down' or 'up'. Got {direction!r}")
+    return Path(str(resources.files("manway") / "data" / f"transition_{direction}"))
+
+
+def load_default_plan(direction: str) -> TransitionPlan:
+    """The shipped plan of ``direction``, checked against the current MJCF."""
+    return load_plan(default_plan_path(direction), MJCF_PATH)

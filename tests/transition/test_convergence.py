@@ -1,0 +1,36 @@
+"""The optimiser converges for both directions from the default initial guess (about a minute
+each: marked slow)."""
+
+import pytest
+
+from manway.robot import RobotModel
+from manway.transition import TransitionConfig, TransitionProblem, to_plan
+from manway.transition.problem import check_solution
+
+from .transition_checks import (
+    check_collisions,
+    check_contact_forces,
+    check_dynamics,
+    check_limits,
+    check_rest_and_knots,
+    check_support,
+)
+
+CFG = TransitionConfig()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("direction", ["down", "up"])
+def test_converges_and_respects_every_limit(direction):
+    problem = TransitionProblem(direction, CFG)
+    solution = problem.solve(progress=False)
+    check_solution(solution, CFG)
+    assert solution.stats["violation"]["max"] <= 1e-4
+    plan = to_plan(problem, solution)
+    robot = RobotModel()
+    check_limits(plan, robot)
+    check_contact_forces(plan, CFG.mu_plan, CFG.min_foot_force_n)
+    check_support(plan, robot, CFG.support_margin_m)
+    check_rest_and_knots(plan, problem.q_start, problem.q_end, robot.model)
+    check_dynamics(plan, robot)
+    check_collisions(plan, every=10)

@@ -1,0 +1,105 @@
+"""Physical checks of a TransitionPlan, shared by the shipped-plan and convergence tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from manway.robot import RobotModel
+from manway.transition import CONTACTS, TransitionGeometry, support_margins
+from manway.transition.clearance import mujoco_collisions
+
+FOOT_RADIUS = 0.02
+ROLLER_RADIUS = 0.03
+
+
+def check_limits(plan, robot: RobotModel) -> None:
+    """Joint ranges, velocities and torques on every 1 ms sample."""
+    lim = robot.limits
+    joints = plan.q[:, robot.actuated_q_index]
+    assert np.all(joints >= lim.q_lower - 1e-9) and np.all(joints <= lim.q_upper + 1e-9)
+    assert np.max(np.abs(plan.v[:, robot.actuated_v_index]) / lim.velocity) <= 1.0
+    assert np.max(np.abs(plan.tau) / lim.effort) <= 1.0
+    assert np.max(np.abs(plan.knot_tau) / lim.effort) <= 1.0
+
+
+def check_contact_forces(plan, mu: float, min_foot_n: float) -> None:
+    """Friction cones of the feet, normal-only roller, zero force off contact."""
+    for forces, active in ((plan.forces, plan.active), (plan.knot_forces, plan.knot_active)):
+        feet, on = forces[:, :4], active[:, :4]
+        tangential = np.hypot(feet[..., 0], feet[..., 1])
+        assert np.all(tangential[on] <= mu * feet[..., 2][on] + 1e-5)
+        assert np.all(feet[..., 2][on] >= min_foot_n - 1e-5)
+        assert np.all(forces[~active] == 0.0)
+        roller = forces[:, CONTACTS.index("roller")]
+        assert np.all(np.abs(roller[:, :2]) <= 1e-9)
+        assert np.all(roller[:, 2] >= 0.0)
+
+
+def check_support(plan, robot: RobotModel, margin: float) -> None:
+    """CoM at least ``margin`` inside the support polygon on every knot."""
+    geometry = TransitionGeometry.from_dict(plan.metadata["geometry"])
+    margins = support_margins(robot, geometry, plan.knot_q, plan.knot_active)
+    assert margins.min() >= margin - 1e-6
+
+
+def check_rest_and_knots(plan, q_start: np.ndarray, q_end: np.ndarray, model) -> None:
+    """Starts and ends at the given poses at rest; the spline meets the knots."""
+    np.testing.assert_allclose(pin.difference(model, plan.q[0], q_start), 0.0, atol=1e-9)
+    np.testing.assert_allclose(pin.difference(model, plan.q[-1], q_end), 0.0, atol=1e-9)
+    np.testing.assert_allclose(plan.v[0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(plan.v[-1], 0.0, atol=1e-9)
+    step = int(round((plan.knot_t[1] - plan.knot_t[0]) / plan.dt))
+    for qk, qs in zip(plan.knot_q, plan.q[::step], strict=True):
+        assert np.max(np.abs(pin.difference(model, qk, qs))) < 2e-3
+
+
+def check_dynamics(plan, robot: RobotModel) -> None:
+    """At every knot, Pinocchio's RNEA with the plan's contact forces gives the plan's torques
+    and zero force on the floating base (an independent check of the optimiser's model)."""
+    model, data = robot.model, robot.model.createData()
+    frames = tuple(robot.foot_frames) + tuple(robot.roller_frames)
+    radii = [FOOT_RADIUS] * 4 + [ROLLER_RADIUS]
+    for k in range(len(plan.knot_t) - 1):
+        q, v, a = plan.knot_q[k], plan.knot_v[k], plan.knot_a[k]
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        fext = pin.StdVec_Force()
+        for _ in range(model.njoints):
+            fext.append(pin.Force.Zero())
+        for f_id, r, f in zip(frames, radii, plan.knot_forces[k], strict=True):
+            joint = model.frames[f_id].parentJoint
+            point = data.oMf[f_id].translation - np.array([0.0, 0.0, r])
+            fext[joint] = fext[joint] + data.oMi[joint].actInv(pin.Force(f, np.cross(point, f)))
+        tau = pin.rnea(model, data, q, v, a, fext)
+        assert np.max(np.abs(tau[:6])) < 1e-3
+        np.testing.assert_allclose(tau[6:], plan.knot_tau[k], atol=1e-3)
+
+
+def check_held_contacts(plan, robot: RobotModel) -> None:
+    """A held contact point does not move between the knots of its stance (feet in 3D, roller
+    in height), on the knots exactly and on the 1 ms spline to a few mm."""
+    frames = tuple(robot.foot_frames) + tuple(robot.roller_frames)
+    step = int(round((plan.knot_t[1] - plan.knot_t[0]) / plan.dt))
+    positions = np.empty((len(plan.t), len(frames), 3))
+    for i, q in enumerate(plan.q):
+        robot.forward(q)
+        positions[i] = [robot.data.oMf[f].translation for f in frames]
+    held = plan.knot_held
+    for j in range(len(frames)):
+        axes = slice(2, 3) if CONTACTS[j] == "roller" else slice(0, 3)
+        for k in range(len(plan.knot_t) - 1):
+            if held[k, j] and held[k + 1, j]:
+                seg = positions[k * step : (k + 1) * step + 1, j, axes]
+                assert np.ptp(seg, axis=0).max() < 3e-3
+                assert np.abs(seg[-1] - seg[0]).max() < 1e-6
+
+
+def check_collisions(plan, every: int = 5) -> None:
+    """No robot-tray or robot-robot penetration deeper than 1 mm in MuJoCo's scene."""
+    step = int(round((plan.knot_t[1] - plan.knot_t[0]) / plan.dt))
+    k = np.minimum(np.arange(len(plan.t)) // step, len(plan.knot_t) - 1)
+    k1 = np.minimum(k + 1, len(plan.knot_t) - 1)
+    allowed = plan.knot_held[k] | plan.knot_held[k1] | plan.active
+    report = mujoco_collisions(plan.q[::every], allowed[::every])
+    assert report["worst_m"] == 0.0, report["pairs"]
