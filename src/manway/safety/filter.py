@@ -34,6 +34,7 @@ import osqp
 import scipy.sparse as sp
 
 from manway.errors import ConfigError
+from manway.safety._validate import positive
 from manway.safety.barrier import Barrier
 
 __all__ = [
@@ -54,16 +55,6 @@ DEFAULT_SPEED_BOUND = 0.5
 _Num = float | np.ndarray
 #: A barrier row counts as satisfied (and as active) within this residual, in the row's units.
 _FEAS_TOL = 1e-9
-
-
-def _positive(name: str, value: object) -> float:
-    try:
-        number = math.nan if isinstance(value, bool) else float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not (math.isfinite(number) and number > 0.0):
-        raise ConfigError(f"safety_filter.{name} must be a positive finite number. Got {value!r}")
-    return number
 
 
 @dataclass(frozen=True)
@@ -121,12 +112,17 @@ class SafetyFilterParams:
                 f"safety_filter.poles must be two numbers (l1, l2). Got {self.poles!r}"
             )
         object.__setattr__(
-            self, "poles", (_positive("poles[0]", poles[0]), _positive("poles[1]", poles[1]))
+            self,
+            "poles",
+            (
+                positive("safety_filter", "poles[0]", poles[0]),
+                positive("safety_filter", "poles[1]", poles[1]),
+            ),
         )
         if not isinstance(self.closed_form, bool):
             raise ConfigError(f"safety_filter.closed_form must be a bool. Got {self.closed_form!r}")
         for name in ("alpha", "sample_time", "brake_time", "h_tolerance", "osqp_eps"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+            object.__setattr__(self, name, positive("safety_filter", name, getattr(self, name)))
         # The discrete-time arguments of docs/safety.md need the rates well below 1/T.
         fastest = max(self.poles) if self.model == "double_integrator" else self.alpha
         if fastest * self.sample_time >= 1.0:

@@ -27,8 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manway.errors import ConfigError, GeometryError
+from manway.errors import GeometryError
 from manway.geometry import Manway
+from manway.safety._validate import positive
 
 __all__ = ["FootholdReplanner", "ReplanBatch", "ReplanInfo"]
 
@@ -99,16 +100,6 @@ def _select(pick: np.ndarray, a: _Candidate, b: _Candidate) -> _Candidate:
     )
 
 
-def _positive(name: str, value: object) -> float:
-    try:
-        number = math.nan if isinstance(value, bool) else float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not (math.isfinite(number) and number > 0.0):
-        raise ConfigError(f"foothold_replanner.{name} must be positive and finite. Got {value!r}")
-    return number
-
-
 def _rectangle(vertices: object, tol: float) -> np.ndarray:
     """The four vertices ordered counter-clockwise from the first given one, or GeometryError."""
     try:
@@ -168,9 +159,9 @@ class FootholdReplanner:
             eps_abs: least clearance outside the rectangle, m.
             tol: relative tolerance of the rectangle test.
         """
-        self.eps = _positive("eps", eps)
-        self.eps_abs = _positive("eps_abs", eps_abs)
-        self.vertices = _rectangle(vertices, _positive("tol", tol))
+        self.eps = positive("foothold_replanner", "eps", eps)
+        self.eps_abs = positive("foothold_replanner", "eps_abs", eps_abs)
+        self.vertices = _rectangle(vertices, positive("foothold_replanner", "tol", tol))
         v1, v2, v3 = self.vertices[0], self.vertices[1], self.vertices[2]
         self._v1, self._v2 = v1, v2
         self._v12, self._v23 = v2 - v1, v3 - v2
