@@ -94,15 +94,21 @@ class ArmDesign:
     Kinematic chain (trunk frame, all angles zero = arm horizontal, pointing forward):
     mount -> arm_yaw (z) -> arm_shoulder (y) -> upper link (length upper_m along x) ->
     arm_elbow (y) -> fore link (fore_m) -> arm_wrist (y) -> hand link (wrist_m) ->
-    arm_extend (prismatic along x, 0..extend_max_m: the lead screw) -> roller, a cylinder of
-    roller_radius_m whose axis is the wrist's y axis.
+    arm_extend (prismatic along x, 0..extend_max_m: the lead screw) -> roller, a ball of
+    roller_radius_m centred on the extender's axis (a ball-transfer unit: a ball on a bed of
+    small balls, free to roll in every direction).
 
     The roller is modelled as a frictionless contact (MuJoCo condim 1; in the optimal-control and
-    whole-body problems a unilateral normal force and no tangential force). Why not a passive
-    wheel joint: a wheel on ideal bearings transmits no force along its rolling direction, which
-    is what the frictionless contact gives; the frictionless model also lets it slide across its
-    axis, so plans made with it never rely on lateral grip, and it keeps the model at the paper's
-    23 DOF. Masses are lumped per link as solid cylinders of the given radius.
+    whole-body problems a unilateral normal force through the ball's centre and no tangential
+    force). A ball-transfer unit is the device that behaves like that: it rolls freely in every
+    direction, so it transmits no tangential force, and on a flat tray its contact force always
+    passes through the ball's centre, the point both problems apply it at. A cylindrical roller
+    does neither: it grips across its axis, and when it tilts about the arm its contact moves
+    to a rim (4 cm off the centre for an 8 cm roller); in closed loop that unmodelled moment
+    rolled the trunk by 0.07 rad during a descent. Why not a passive wheel joint: it would add
+    DOF beyond the paper's 23 for no force the frictionless contact does not already give.
+    Masses are lumped per link as solid cylinders of the given radius (the ball: a solid
+    sphere).
     Positive pitch (rotation about +y) turns the arm downward.
     """
 
@@ -118,7 +124,6 @@ class ArmDesign:
     extender_mass_kg: float = 0.15
     link_radius_m: float = 0.02
     roller_radius_m: float = 0.03
-    roller_width_m: float = 0.08
     roller_mass_kg: float = 0.10
     #: Joint ranges, rad (prismatic: m), in ARM_JOINTS order.
     ranges: tuple[tuple[float, float], ...] = (
@@ -407,26 +412,14 @@ def _add_arm(trunk: ET.Element, arm: ArmDesign) -> None:
         size=_fmt([0.6 * r]),
         **{"class": "arm_collision"},
     )
-    # The roller: a cylinder whose axis is y, centred at the extender tip.
+    # The roller: a ball centred one radius past the extender tip.
     roller = ET.SubElement(extender, "body", name="roller", pos=_fmt([arm.roller_radius_m, 0, 0]))
-    rr, hw, m = arm.roller_radius_m, 0.5 * arm.roller_width_m, arm.roller_mass_kg
+    rr, m = arm.roller_radius_m, arm.roller_mass_kg
     ET.SubElement(
-        roller,
-        "inertial",
-        pos="0 0 0",
-        mass=_fmt([m]),
-        diaginertia=_fmt(
-            [m * (3 * rr**2 + 4 * hw**2) / 12, 0.5 * m * rr**2, m * (3 * rr**2 + 4 * hw**2) / 12]
-        ),
+        roller, "inertial", pos="0 0 0", mass=_fmt([m]), diaginertia=_fmt([0.4 * m * rr**2] * 3)
     )
     ET.SubElement(
-        roller,
-        "geom",
-        name="roller",
-        type="cylinder",
-        size=_fmt([rr, hw]),
-        quat=_fmt(_rpy_to_quat_wxyz(np.array([math.pi / 2, 0, 0]))),
-        **{"class": "roller"},
+        roller, "geom", name="roller", type="sphere", size=_fmt([rr]), **{"class": "roller"}
     )
     ET.SubElement(roller, "site", name="roller_site", size="0.005", rgba="1 0 0 1")
 

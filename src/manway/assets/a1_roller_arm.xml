@@ -136,8 +136,8 @@
                 <inertial pos="-0.075 0 0" mass="0.15" diaginertia="1.08e-05 0.00028665 0.00028665" />
                 <geom name="arm_extender_col" type="capsule" fromto="-0.13 0 0 0 0 0" size="0.012" class="arm_collision" />
                 <body name="roller" pos="0.03 0 0">
-                  <inertial pos="0 0 0" mass="0.1" diaginertia="7.583333333e-05 4.5e-05 7.583333333e-05" />
-                  <geom name="roller" type="cylinder" size="0.03 0.04" quat="0.7071067812 0.7071067812 0 0" class="roller" />
+                  <inertial pos="0 0 0" mass="0.1" diaginertia="3.6e-05 3.6e-05 3.6e-05" />
+                  <geom name="roller" type="sphere" size="0.03" class="roller" />
                   <site name="roller_site" size="0.005" rgba="1 0 0 1" />
                 </body>
               </body>

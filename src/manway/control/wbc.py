@@ -29,7 +29,7 @@ Modelling choices:
   rolling (a sphere rolling without slip moves its centre at :math:`r \omega`), which a stance
   foot barely does, and it applies the force one radius above the ground, which only shifts
   the moment of the tangential force by :math:`r F_t`. The roller uses the ``roller_site``
-  frame (its cylinder's axis centre) the same way.
+  frame (its ball's centre) the same way.
 * **Jacobians.** :math:`J_c` is the linear part of the site frames' Jacobians in
   LOCAL_WORLD_ALIGNED (rows are world-frame point velocities), so forces are world-frame.
   :math:`\dot J_c \dot q` is the *classical* acceleration of the contact point (spatial

@@ -125,7 +125,6 @@ class BodyModel:
         cls,
         foot_radius: float,
         roller_radius: float,
-        roller_width: float = 0.08,
         extend_max: float = 0.15,
     ) -> BodyModel:
         """Proxies of the A1 + roller arm, sized from the MJCF's collision geometry."""
@@ -159,20 +158,6 @@ class BodyModel:
             Sphere("arm_extender", "arm_extender", (0, 0, 0), 0.012),
             Sphere("arm_tube_end", "arm_extender", (-extend_max + 0.02, 0, 0), 0.012),
             Sphere("roller", "roller_site", (0, 0, 0), roller_radius, "roller"),
-            Sphere(
-                "roller_rim_left",
-                "roller_site",
-                (0, 0.5 * roller_width, 0),
-                roller_radius,
-                "roller",
-            ),
-            Sphere(
-                "roller_rim_right",
-                "roller_site",
-                (0, -0.5 * roller_width, 0),
-                roller_radius,
-                "roller",
-            ),
         ]
         spheres += arm
         capsules += [

@@ -209,12 +209,11 @@ class PoseConfig:
                 raise ConfigError(f"poses.{name} must be 5 finite joint values. Got {value!r}")
 
 
-def contact_radii(mjcf_path) -> tuple[float, float, float]:
-    """(foot sphere radius, roller radius, roller width), m, from the MJCF's ``FR_foot`` and
-    ``roller`` geoms."""
+def contact_radii(mjcf_path) -> tuple[float, float]:
+    """(foot sphere radius, roller ball radius), m, from the MJCF's ``FR_foot`` and ``roller``
+    geoms."""
     mj = mujoco.MjModel.from_xml_path(str(mjcf_path))
-    roller = mj.geom("roller").size
-    return float(mj.geom("FR_foot").size[0]), float(roller[0]), 2.0 * float(roller[1])
+    return float(mj.geom("FR_foot").size[0]), float(mj.geom("roller").size[0])
 
 
 def _leg_ik(robot: RobotModel, q: np.ndarray, leg: int, target: np.ndarray) -> np.ndarray:

@@ -339,11 +339,9 @@ class TransitionProblem:
         self.geometry = TransitionGeometry.from_column(config.column)
         self.robot = RobotModel(config.mjcf_path)
         self.sym = SymbolicRobot(self.robot.model)
-        self.foot_radius, self.roller_radius, roller_width = contact_radii(config.mjcf_path)
+        self.foot_radius, self.roller_radius = contact_radii(config.mjcf_path)
         extend_max = float(self.robot.limits.q_upper[-1])
-        self.body = BodyModel.default(
-            self.foot_radius, self.roller_radius, roller_width, extend_max
-        )
+        self.body = BodyModel.default(self.foot_radius, self.roller_radius, extend_max)
         self.q_start, self.q_end = transition_poses(
             direction, self.robot, self.geometry, config.poses
         )
