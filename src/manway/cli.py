@@ -66,11 +66,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
         config = load_approach(args.experiment, args.set)
         result = run_approach(config, args.out, progress=not args.quiet)
         metrics = {k: v for k, v in result.metrics.items() if k != "config"}
+        figure = "fig8.png"
+    elif kind == "transition":
+        from manway.transition.experiment import load_transition, run_transition
+
+        config = load_transition(args.experiment, args.set)
+        metrics = run_transition(config, args.out, progress=not args.quiet).metrics
+        figure = "fig6.png"
     else:
         raise ConfigError(f"{args.experiment}: unknown experiment {kind!r}")
     print(json.dumps(metrics, indent=2))
-    print(f"wrote {args.out}/metrics.json, fig8.png" + (", run.mp4" if config.output.video else ""))
-    return 0
+    video = ", run.mp4" if config.output.video else ""
+    print(f"wrote {args.out}/metrics.json, {figure}{video}")
+    # A run that fails its own success criterion exits 1, so scripts can tell.
+    return 0 if metrics["success" if kind == "transition" else "reached_goal"] else 1
 
 
 def _cmd_transition_plan(args: argparse.Namespace) -> int:

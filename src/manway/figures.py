@@ -96,3 +96,61 @@ def plot_fig8(result, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_fig6(result, robot, path: Path) -> None:
+    """The paper's Fig. 6 for a tracked transition: joint positions of the left legs, the right
+    legs and the arm over time, measured (solid) and planned at the tracked sample (dashed),
+    with the plan's phases shaded and the plan clock's waits for touch-downs darker."""
+    a = result.log.arrays()
+    plan = result.plan
+    t, q, idx = a["t"], a["q"], a["index"]
+    q_plan = plan.q[idx]
+    names = robot.actuated_joints
+    iq = robot.actuated_q_index
+    groups = (
+        ("left legs (FL, RL)", [k for k, n in enumerate(names) if n[:2] in ("FL", "RL")]),
+        ("right legs (FR, RR)", [k for k, n in enumerate(names) if n[:2] in ("FR", "RR")]),
+        ("arm", [k for k, n in enumerate(names) if n.startswith("arm")]),
+    )
+    phase_of = np.asarray(plan.phase)[idx]
+    phase_names = [p["name"] for p in plan.metadata["phases"]]
+    colours = {"a": "0.92", "r": "#d9e8f5", "f": "#f5e3d9"}
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    for ax, (title, joints) in zip(axes, groups, strict=True):
+        starts = np.flatnonzero(np.diff(phase_of, prepend=-1))
+        for k, s in enumerate(starts):
+            end = t[starts[k + 1]] if k + 1 < starts.size else t[-1]
+            kind = phase_names[int(phase_of[s])]
+            ax.axvspan(t[s], end, color=colours.get(kind, "0.9"), lw=0)
+            ax.text(
+                0.5 * (t[s] + end),
+                0.97,
+                kind,
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="top",
+                fontsize=9,
+            )
+        waiting = a["waiting"]
+        if waiting.any():
+            ax.fill_between(
+                t, 0, 1, where=waiting, transform=ax.get_xaxis_transform(), color="0.3", alpha=0.3
+            )
+        for n, k in enumerate(joints):
+            colour = f"C{n % 10}"
+            label = names[k].replace("_joint", "")
+            ax.plot(t, q[:, iq[k]], color=colour, lw=1.0, label=label)
+            ax.plot(t, q_plan[:, iq[k]], color=colour, lw=0.8, ls="--")
+        ax.set_ylabel("rad (extender: m)" if title == "arm" else "rad")
+        ax.set_title(title, loc="left", fontsize=10)
+        ax.legend(ncol=6, fontsize=7, loc="lower left")
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(
+        f"Transition {plan.direction}: measured (solid), planned (dashed); "
+        "shaded: phases (a all feet, r rear, f front); dark: waiting for touch-down",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,405 @@
+"""``manway run experiments/transition_{down,up}.toml``: the paper's experiment 1 in MuJoCo.
+
+A shipped (or given) plan is tracked by :class:`~.tracking.PlanTracker` in the column the plan
+was made for, from the plan's first configuration, then its last sample is held for
+``hold_s``. The run is judged on the simulated robot (:func:`transition_metrics`):
+
+- ``success``: the plan clock reached the end without a touch-down timeout, the base never
+  strayed more than ``abort_base_error_m`` from the plan, no unplanned collision, and at the
+  end all four feet touch the target tray (the lower one going down, the upper one going up)
+  with the trunk level (tilt < ``max_final_tilt_rad``) and the base at least 0.18 m above it;
+- tracking errors: base position and orientation against the plan at the tracked sample; the
+  controller's own joint error against the reference it was given (the plan plus the
+  stance-leg and probing corrections, see :mod:`~.tracking`); and the joints' deviation from
+  the plan itself (which includes those corrections);
+- ``unplanned_collisions``: ticks with any contact other than a foot or the roller on a tray
+  (robot against robot included), with the pairs seen;
+- ``min_clearance_to_manway_edges_m``: the smallest distance between a robot collision geom
+  other than the feet and the roller (trunk, hips, thighs, calves, arm links: what must never
+  touch) and the upper tray's plates that border the hole, sampled every
+  ``clearance_every_ms``. The feet and the roller stand on those plates, so their distance is
+  zero whenever they do;
+- ``max_torque_ratio``: the largest |tau| / limit the drivers applied; the duration (simulated
+  and wall clock) and the time the plan clock waited for touch-downs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+from tqdm import tqdm
+
+from manway.config import load, to_dict
+from manway.errors import ConfigError
+from manway.mission import OutputSpec
+from manway.robot import RobotModel
+from manway.robot_description import FEET
+from manway.sim.loop import roll_pitch, unplanned_contacts
+from manway.sim.plant import MuJoCoPlant
+from manway.sim.render import Recorder
+from manway.transition.phases import CONTACTS
+from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
+from manway.transition.poses import TransitionGeometry
+from manway.transition.tracking import PlanTracker, TrackingConfig
+from manway.world import ColumnConfig, TrayConfig
+
+__all__ = [
+    "TransitionExperiment",
+    "TransitionResult",
+    "column_for",
+    "load_transition",
+    "run_transition",
+    "transition_metrics",
+]
+
+_MIN_FINAL_HEIGHT_M = 0.18
+
+
+@dataclass(frozen=True)
+class TransitionExperiment:
+    """experiments/transition_*.toml: every parameter of the run.
+
+    direction: ``down`` or ``up``. plan: path of a plan file (``.npz``/``.json`` or their
+    stem); empty for the shipped plan of ``direction``. hold_s: how long the last sample is
+    held after the plan ends, s. abort_base_error_m: the run stops (failed) when the base is
+    this far from the plan. max_final_tilt_rad: roll and pitch bound of the final pose.
+    clearance_every_ms: sampling period of the edge clearance, ms.
+    """
+
+    experiment: str = "transition"
+    direction: str = "down"
+    plan: str = ""
+    hold_s: float = 1.5
+    abort_base_error_m: float = 0.10
+    max_final_tilt_rad: float = 0.15
+    clearance_every_ms: int = 10
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    output: OutputSpec = field(default_factory=OutputSpec)
+
+    def __post_init__(self) -> None:
+        if self.experiment != "transition":
+            raise ConfigError(f"experiment must be 'transition'. Got {self.experiment!r}")
+        if self.direction not in ("down", "up"):
+            raise ConfigError(f"direction must be 'down' or 'up'. Got {self.direction!r}")
+        for name in ("hold_s", "abort_base_error_m", "max_final_tilt_rad"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{name} must be finite and > 0. Got {value!r}")
+        if self.clearance_every_ms < 1:
+            raise ConfigError(f"clearance_every_ms must be >= 1. Got {self.clearance_every_ms!r}")
+
+
+def load_transition(path: Path | str, overrides: list[str] = ()) -> TransitionExperiment:
+    """The experiment file with ``key=value`` overrides, validated (ConfigError names the key)."""
+    return load(TransitionExperiment, path, overrides)
+
+
+def column_for(plan: TransitionPlan) -> ColumnConfig:
+    """The column a plan was made in: its manway on the top tray, a solid tray below."""
+    try:
+        geometry = TransitionGeometry.from_dict(plan.metadata["geometry"])
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"the plan's metadata has no usable geometry: {exc}") from None
+    if geometry.upper_z_m != 0.0:
+        raise ConfigError(
+            f"the plan's upper tray is at z={geometry.upper_z_m} m; the column's top tray is at 0"
+        )
+    manway = geometry.manway
+    return ColumnConfig(
+        trays=(TrayConfig(manway=manway), TrayConfig(manway=None)),
+        spacing_m=geometry.spacing_m,
+        thickness_m=geometry.thickness_m,
+        column_center=manway.center,
+        start_xy=tuple(manway.to_world(np.array([-0.5 * manway.size_x - 0.3, 0.0]))),
+        # Nothing in a transition reaches the wall, and its collision checks cost time.
+        wall=False,
+    )
+
+
+@dataclass
+class TransitionLog:
+    """Per-tick records (arrays after :meth:`arrays`)."""
+
+    t: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    index: list = field(default_factory=list)
+    q_d: list = field(default_factory=list)
+    stance: list = field(default_factory=list)
+    touching: list = field(default_factory=list)
+    waiting: list = field(default_factory=list)
+    wbc_ok: list = field(default_factory=list)
+    torque_ratio: list = field(default_factory=list)
+    unplanned: list = field(default_factory=list)
+    clearance_t: list = field(default_factory=list)
+    clearance_m: list = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: np.asarray(value) for name, value in vars(self).items()}
+
+
+@dataclass
+class TransitionResult:
+    metrics: dict
+    log: TransitionLog
+    plan: TransitionPlan
+    aborted: str = ""
+    unplanned_pairs: dict = field(default_factory=dict)
+    final_tray_feet: list = field(default_factory=list)
+
+
+class _Scene:
+    """What the run measures in the MuJoCo scene: contacts by tray, edge geoms, robot geoms."""
+
+    def __init__(self, plant: MuJoCoPlant, column: ColumnConfig) -> None:
+        m = plant.model
+        self.plant = plant
+        self.contact_bodies = {f"{leg}_foot": i for i, leg in enumerate(FEET)} | {"roller": 4}
+        manway = column.trays[0].manway
+        self.edge_geoms = []
+        self.tray_of_geom = {}
+        for g in range(m.ngeom):
+            name = m.geom(g).name
+            if not name.startswith("tray"):
+                continue
+            self.tray_of_geom[g] = int(name[4 : name.index("_")])
+            if name.startswith("tray0_plate") and _borders_hole(m, g, manway):
+                self.edge_geoms.append(g)
+        trunk = m.body("trunk").id
+        robot_geoms = [g for g in range(m.ngeom) if _in_subtree(m, m.geom_bodyid[g], trunk)]
+        self.contact_geom = {m.geom(f"{leg}_foot").id: i for i, leg in enumerate(FEET)} | {
+            m.geom("roller").id: 4
+        }
+        self.body_geoms = [
+            g
+            for g in robot_geoms
+            if (m.geom_contype[g] or m.geom_conaffinity[g]) and g not in self.contact_geom
+        ]
+        self._fromto = np.zeros(6)
+
+    def touching(self) -> np.ndarray:
+        """(5,) bool, CONTACTS order: contact points touching any tray."""
+        out = np.zeros(len(CONTACTS), dtype=bool)
+        for c in self.plant.contacts():
+            if c.body1 == "world" and c.body2 in self.contact_bodies:
+                out[self.contact_bodies[c.body2]] = True
+            elif c.body2 == "world" and c.body1 in self.contact_bodies:
+                out[self.contact_bodies[c.body1]] = True
+        return out
+
+    def feet_on_tray(self, tray: int) -> list[str]:
+        """Feet touching tray ``tray`` now."""
+        d = self.plant.data
+        feet = set()
+        for c in d.contact[: d.ncon]:
+            for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                leg = self.contact_geom.get(int(g))
+                if leg is not None and leg < 4 and self.tray_of_geom.get(int(other)) == tray:
+                    feet.add(FEET[leg])
+        return sorted(feet)
+
+    def clearance(self, cap_m: float = 0.3) -> float:
+        """Smallest distance (m, capped at ``cap_m``) from a robot geom other than the contact
+        points to the hole's edge plates; negative when penetrating."""
+        m, d = self.plant.model, self.plant.data
+        best = cap_m
+        for g in self.body_geoms:
+            for e in self.edge_geoms:
+                best = min(best, mujoco.mj_geomDistance(m, d, g, e, cap_m, self._fromto))
+        return float(best)
+
+
+def _in_subtree(m: mujoco.MjModel, body: int, root: int) -> bool:
+    while body > 0:
+        if body == root:
+            return True
+        body = m.body_parentid[body]
+    return False
+
+
+def _borders_hole(m: mujoco.MjModel, g: int, manway) -> bool:
+    """A tray box whose footprint touches the manway rectangle (shares part of an edge)."""
+    centre = manway.to_local(m.geom_pos[g][:2])
+    half = m.geom_size[g][:2]
+    gap = np.maximum(0.0, np.abs(centre) - half - 0.5 * np.array([manway.size_x, manway.size_y]))
+    return bool(np.hypot(*gap) < 1e-6)
+
+
+def _plan(config: TransitionExperiment) -> TransitionPlan:
+    if not config.plan:
+        return load_default_plan(config.direction)
+    plan = load_plan(config.plan)
+    if plan.direction != config.direction:
+        raise ConfigError(
+            f"plan {config.plan} goes {plan.direction}, the experiment says {config.direction}"
+        )
+    return plan
+
+
+def run_transition(
+    config: TransitionExperiment, out_dir: Path | None = None, progress: bool = False
+) -> TransitionResult:
+    """Track the plan in MuJoCo; with ``out_dir``, write metrics.json, fig6.png and run.mp4."""
+    plan = _plan(config)
+    column = column_for(plan)
+    robot = RobotModel()
+    plant = MuJoCoPlant(column=column)
+    state = plant.reset(q=plan.q[0])
+    scene = _Scene(plant, column)
+    tracker = PlanTracker(robot, plan, config.tracking)
+    recorder = None
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if config.output.video:
+            recorder = Recorder(
+                plant.model, out_dir / "run.mp4", fps=config.output.fps, camera="side"
+            )
+    log = TransitionLog()
+    result = TransitionResult(metrics={}, log=log, plan=plan)
+    dt = plant.config.control_dt_s
+    max_ticks = int(round((plan.duration_s + config.tracking.max_wait_s * 4 + config.hold_s) / dt))
+    hold_ticks = int(round(config.hold_s / dt))
+    held = 0
+    bar = tqdm(
+        total=round(plan.duration_s + config.hold_s, 1),
+        unit="sim s",
+        disable=not progress,
+        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s",
+    )
+    start = time.perf_counter()
+    try:
+        for tick in range(max_ticks):
+            touching = scene.touching()
+            motor, info = tracker.step(state, touching)
+            log.t.append(state.t)
+            log.q.append(state.q)
+            log.index.append(info.index)
+            log.q_d.append(info.q_d)
+            log.stance.append(info.stance)
+            log.touching.append(touching)
+            log.waiting.append(bool(info.waiting))
+            log.wbc_ok.append(info.wbc.ok)
+            if tick % config.clearance_every_ms == 0:
+                log.clearance_t.append(state.t)
+                log.clearance_m.append(scene.clearance())
+            if recorder is not None:
+                recorder.maybe_capture(plant.data)
+            state = plant.step(motor)
+            log.torque_ratio.append(
+                float(np.max(np.abs(plant.actuator_force) / plant.effort_limit))
+            )
+            pairs = unplanned_contacts(plant)
+            log.unplanned.append(bool(pairs))
+            for pair in pairs:
+                key = "/".join(pair)
+                result.unplanned_pairs.setdefault(key, float(state.t))
+            error = _base_error(plan.q[tracker.index], state.q)[0]
+            if error > config.abort_base_error_m:
+                result.aborted = f"base {error:.3f} m from the plan at t={state.t:.3f} s"
+                break
+            if tracker.timed_out:
+                result.aborted = f"no touch-down of {tracker.timed_out} within max_wait_s"
+                break
+            if tracker.done:
+                held += 1
+                if held >= hold_ticks:
+                    break
+            if tick % 100 == 0:
+                bar.n = round(min(tracker.index * plan.dt + held * dt, bar.total), 1)
+                bar.refresh()
+    finally:
+        bar.close()
+        if recorder is not None:
+            recorder.close()
+    wall = time.perf_counter() - start
+    target = 1 if config.direction == "down" else 0
+    result.final_tray_feet = scene.feet_on_tray(target)
+    result.metrics = transition_metrics(result, tracker, robot, config, target, wall)
+    if out_dir is not None:
+        from manway.figures import plot_fig6
+
+        metrics = dict(result.metrics, config=to_dict(config))
+        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        plot_fig6(result, robot, out_dir / "fig6.png")
+    return result
+
+
+def _base_error(q_plan: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """(position error m, orientation error rad) of the base against the plan."""
+    r_plan = pin.Quaternion(q_plan[6], *q_plan[3:6]).toRotationMatrix()
+    r = pin.Quaternion(q[6], *q[3:6]).toRotationMatrix()
+    return float(np.linalg.norm(q[:3] - q_plan[:3])), float(np.linalg.norm(pin.log3(r_plan.T @ r)))
+
+
+def _transition_time(t: np.ndarray, idx: np.ndarray, plan: TransitionPlan) -> float:
+    """Time from the start until the plan clock reached its last sample (NaN if it did not), s."""
+    end = np.flatnonzero(idx == plan.t.size - 1)
+    return float(t[end[0]] - t[0]) if end.size else math.nan
+
+
+def transition_metrics(
+    result: TransitionResult,
+    tracker: PlanTracker,
+    robot: RobotModel,
+    config: TransitionExperiment,
+    target_tray: int,
+    wall_s: float,
+) -> dict:
+    """The experiment's figures of merit, measured on the simulated robot."""
+    a = result.log.arrays()
+    plan = result.plan
+    q, idx = a["q"], a["index"]
+    errors = np.array([_base_error(plan.q[i], qi) for i, qi in zip(idx, q, strict=True)])
+    iq = robot.actuated_q_index
+    revolute = np.array([name != "arm_extend" for name in robot.actuated_joints])
+    own = np.abs(q[:, iq] - a["q_d"][:, iq])
+    from_plan = np.abs(q[:, iq] - plan.q[idx][:, iq])
+    roll, pitch = roll_pitch(q[-1])
+    ground = -plan.metadata["geometry"]["d_L_m"] if target_tray == 1 else 0.0
+    height = float(q[-1, 2] - ground)
+    on_target = len(result.final_tray_feet) == 4
+    level = max(abs(roll), abs(pitch)) < config.max_final_tilt_rad
+    unplanned = int(np.sum(a["unplanned"]))
+    final_pos_err, final_rot_err = _base_error(plan.q[-1], q[-1])
+    success = bool(
+        tracker.done
+        and not result.aborted
+        and unplanned == 0
+        and on_target
+        and level
+        and height >= _MIN_FINAL_HEIGHT_M
+    )
+    return {
+        "success": success,
+        "direction": plan.direction,
+        "aborted": result.aborted,
+        "plan_completed": bool(tracker.done),
+        "touchdown_timeout": tracker.timed_out,
+        "final_feet_on_target_tray": result.final_tray_feet,
+        "final_base_height_above_target_m": height,
+        "final_tilt_rad": [float(roll), float(pitch)],
+        "final_base_position_error_m": final_pos_err,
+        "final_base_orientation_error_rad": final_rot_err,
+        "max_base_position_error_m": float(errors[:, 0].max()),
+        "max_base_orientation_error_rad": float(errors[:, 1].max()),
+        "max_joint_error_rad": float(own[:, revolute].max()),
+        "max_extender_error_m": float(own[:, ~revolute].max()),
+        "max_joint_deviation_from_plan_rad": float(from_plan[:, revolute].max()),
+        "unplanned_collisions": unplanned,
+        "unplanned_pairs_first_t_s": result.unplanned_pairs,
+        "min_clearance_to_manway_edges_m": float(np.min(a["clearance_m"])),
+        "max_torque_ratio": float(np.max(a["torque_ratio"])),
+        "qp_failures": int(np.sum(~a["wbc_ok"])),
+        "waited_for_touchdown_s": float(tracker.waited_s),
+        "duration_s": _transition_time(a["t"], idx, plan),
+        "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,
+        "plan_duration_s": plan.duration_s,
+        "wall_time_s": wall_s,
+    }

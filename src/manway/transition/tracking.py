@@ -1,0 +1,258 @@
+"""Tracking a transition plan in closed loop: the whole-body QP with the plan's contact sets.
+
+Each 1 ms tick the :class:`PlanTracker` takes the plan's sample at its *plan clock* s:
+q^d = q(s), qdot^d = v(s), qddot_ff = a(s), stance set = active(s), and hands them to
+:class:`~manway.control.wbc.WholeBodyQP` and the
+:class:`~manway.control.impedance.ImpedanceIntegrator` (the same layer 5 the walking controller
+uses). Three things make a plan made for a perfect
+model work on the simulated robot:
+
+- **Contact-guarded switches.** The plan clock advances one sample per tick, except in front
+  of a sample where a contact is planned to touch down: it stops there until that contact is
+  detected (MuJoCo reports it touching a tray for ``debounce_ticks`` consecutive ticks). While
+  it waits, nothing else changes: the contacts planned to lift off at the same instant stay in
+  stance, so the robot never lifts a support before the next one carries weight.
+- **Probing.** While the clock waits, the waiting contact point's reference moves down
+  (world -z) at ``probe_speed_mps``, so a foot or roller that stopped a few mm short of the
+  tray (tracking error) reaches it. The move is mapped to the limb's joints by a damped
+  least-squares step on the contact point's Jacobian (:func:`limb_correction`). After
+  ``max_wait_s`` the tracker gives up: the clock stays stopped (the robot holds that sample's
+  pose, a defined safe state) and :attr:`PlanTracker.timed_out` names the contact.
+- **Latched stance points.** A foot in stance is where it actually touched down, not exactly
+  where the plan put it. Its leg's joint reference is corrected, every tick, so that under the
+  planned base pose the foot is at the latched point: the QP then tracks the planned base with
+  a leg reference that agrees with the contact it holds. When the foot lifts off, the
+  correction decays with time constant ``release_tau_s`` (no step in the reference). The
+  roller only holds its height (it rolls and slides on the tray), so it is not latched.
+
+Conventions: Pinocchio's (see :mod:`manway.conventions`); contact points are the ``*_foot_site``
+and ``roller_site`` frames (the spheres' centres), in :data:`~.phases.CONTACTS` order,
+the same order as the WBC's :data:`~manway.control.wbc.CONTACT_POINTS`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import pinocchio as pin
+
+from manway.control.impedance import ImpedanceConfig, ImpedanceIntegrator
+from manway.control.wbc import CONTACT_POINTS, WBCConfig, WBCResult, WholeBodyQP
+from manway.errors import ConfigError
+from manway.robot import RobotModel
+from manway.transition.phases import CONTACTS
+from manway.transition.plan_file import TransitionPlan
+from manway.types import MotorCommand, RobotState
+
+__all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_correction"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_N = len(CONTACTS)
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Parameters of :class:`PlanTracker` (validated at construction).
+
+    wbc, impedance: the layer-5 controller (the WBC's friction coefficient is the plan's mu).
+    probe_speed_mps: how fast a waiting contact's reference moves down, m/s.
+    max_wait_s: longest wait for one touch-down before the tracker gives up, s.
+    debounce_ticks: consecutive ticks a contact must be seen touching to count as down.
+    release_tau_s: time constant of the latch correction's decay after lift-off, s.
+    damping_m: damping of the limb's least-squares step, m (keeps it bounded near a
+        singular leg, e.g. a straight knee).
+    """
+
+    wbc: WBCConfig = field(default_factory=lambda: WBCConfig(mu=0.6))
+    impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
+    probe_speed_mps: float = 0.05
+    max_wait_s: float = 1.0
+    debounce_ticks: int = 3
+    release_tau_s: float = 0.15
+    damping_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name in ("wbc", "impedance", "debounce_ticks"):
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"tracking.{f.name} must be a number. Got {value!r}")
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"tracking.{f.name} must be finite and > 0. Got {value!r}")
+        ticks = self.debounce_ticks
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+            raise ConfigError(f"tracking.debounce_ticks must be an integer >= 1. Got {ticks!r}")
+
+
+@dataclass(frozen=True)
+class TrackerTick:
+    """What one tick did: the plan sample used, the stance set, the wait state, the QP result.
+
+    index: plan sample tracked. stance: (5,) bool, CONTACTS order. waiting: contacts the clock
+    waits for (names, empty when running). q_d: the corrected configuration reference (nq,).
+    """
+
+    index: int
+    stance: np.ndarray
+    waiting: tuple[str, ...]
+    q_d: np.ndarray
+    wbc: WBCResult
+
+
+def limb_correction(
+    robot: RobotModel,
+    q: np.ndarray,
+    frame_id: int,
+    limb_v: np.ndarray,
+    displacement_world: np.ndarray,
+    damping_m: float,
+) -> np.ndarray:
+    r"""Joint step (len(limb_v),) that moves a frame's origin by ``displacement_world`` (m).
+
+    Damped least squares on the limb's columns of the frame's Jacobian at q (base and other
+    limbs fixed): :math:`\delta = J^\top (J J^\top + \lambda^2 I)^{-1} d`. One step, so exact
+    to first order; the tracker re-solves it every tick from the plan's q.
+    """
+    robot.forward(q)
+    pin.computeJointJacobians(robot.model, robot.data, q)
+    jac = pin.getFrameJacobian(robot.model, robot.data, frame_id, _LWA)[:3, limb_v]
+    gram = jac @ jac.T + damping_m**2 * np.eye(3)
+    return jac.T @ np.linalg.solve(gram, displacement_world)
+
+
+def _limb_joints(robot: RobotModel, frame_id: int) -> list[int]:
+    """Ids of the 1-DoF joints between the trunk and a frame (its limb)."""
+    model = robot.model
+    support = model.supports[model.frames[frame_id].parentJoint]
+    return [j for j in support if j > 0 and model.joints[j].nv == 1]
+
+
+class PlanTracker:
+    """Layer 5 driven by a :class:`~.plan_file.TransitionPlan` (see the module docstring).
+
+    Args:
+        robot: the controller's model (the plan's model: same MJCF).
+        plan: the 1 ms plan, world frame of the scene it is run in.
+        config: parameters.
+
+    Attributes:
+        index: the plan clock, as a sample index.
+        done: the clock has reached the plan's last sample (it then holds it).
+        timed_out: the contact whose touch-down was waited for longer than ``max_wait_s``
+            (empty otherwise). The tracker then holds the pose it waited in.
+        waited_s: total time the clock stood still, s.
+    """
+
+    def __init__(
+        self, robot: RobotModel, plan: TransitionPlan, config: TrackingConfig = TrackingConfig()
+    ) -> None:
+        if tuple(CONTACT_POINTS) != tuple(CONTACTS):
+            raise ConfigError("the WBC's contact order must be the plan's")
+        if plan.q.shape[1] != robot.nq or plan.v.shape[1] != robot.nv:
+            raise ConfigError(
+                f"plan is for nq={plan.q.shape[1]}, nv={plan.v.shape[1]}; the robot has "
+                f"nq={robot.nq}, nv={robot.nv}"
+            )
+        self.robot, self.plan, self.config = robot, plan, config
+        self.wbc = WholeBodyQP(robot, config.wbc)
+        self.integrator = ImpedanceIntegrator(robot, config.impedance)
+        self._frames = tuple(robot.foot_frames) + (robot.roller_frames[0],)
+        joints = [_limb_joints(robot, f) for f in self._frames]
+        self._limbs = [np.array([robot.model.joints[j].idx_v for j in js]) for js in joints]
+        self._limb_q = [np.array([robot.model.joints[j].idx_q for j in js]) for js in joints]
+        self._decay = math.exp(-plan.dt / config.release_tau_s)
+        self._max_wait_ticks = int(math.ceil(config.max_wait_s / plan.dt))
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the plan's first sample, nothing latched."""
+        self.index = 0
+        self.done = False
+        self.timed_out = ""
+        self.waited_s = 0.0
+        self._stance = self.plan.active[0].copy()
+        self._seen = np.zeros(_N, dtype=int)
+        self._latch = np.full((_N, 3), np.nan)
+        self._correction = [np.zeros(len(limb)) for limb in self._limbs]
+        self._probe = np.zeros(_N)
+        self._wait_ticks = 0
+        self.wbc.reset()
+        self.integrator.reset()
+
+    # ------------------------------------------------------------------------------ tick
+    def step(self, state: RobotState, touching: np.ndarray) -> tuple[MotorCommand, TrackerTick]:
+        """One tick: ``touching`` (5,) bool, CONTACTS order, says which contact points MuJoCo
+        sees on a tray now (the plant's contact detection)."""
+        touching = np.asarray(touching, dtype=bool)
+        if touching.shape != (_N,):
+            raise ConfigError(f"touching must have shape ({_N},). Got {touching.shape}")
+        self._seen = np.where(touching, self._seen + 1, 0)
+        down = self._seen >= self.config.debounce_ticks
+        plan, i = self.plan, self.index
+        # Contacts whose current stance the robot has confirmed: latch where they are.
+        for c in np.flatnonzero(self._stance[:4] & down[:4]):
+            self._latch[c] = self._site(state.q, c)
+        waiting = self._advance(down)
+        i = self.index
+        q_d = plan.q[i].copy()
+        moving = waiting.size == 0 and not self.done
+        v_d = plan.v[i].copy() if moving else np.zeros(self.robot.nv)
+        qdd_ff = plan.a[i] if moving else None
+        self._apply_corrections(q_d)
+        result = self.wbc.solve(state, q_d, v_d, self._stance, qdd_ff=qdd_ff)
+        motor = self.integrator.step(state, result.qdd, result.tau)
+        names = tuple(CONTACTS[c] for c in waiting)
+        return motor, TrackerTick(i, self._stance.copy(), names, q_d, result)
+
+    def _advance(self, down: np.ndarray) -> np.ndarray:
+        """Move the plan clock one sample unless a planned touch-down is not yet detected.
+
+        Returns the contacts waited for (indices)."""
+        plan = self.plan
+        if self.index >= plan.t.size - 1:
+            self.done = True
+            return np.zeros(0, dtype=int)
+        nxt = self.index + 1
+        arriving = np.flatnonzero(plan.active[nxt] & ~self._stance)
+        missing = arriving[~down[arriving]]
+        if missing.size and not self.timed_out:
+            self._wait_ticks += 1
+            self.waited_s += plan.dt
+            self._probe[missing] += self.config.probe_speed_mps * plan.dt
+            if self._wait_ticks > self._max_wait_ticks:
+                self.timed_out = CONTACTS[int(missing[0])]
+            return missing
+        if self.timed_out:
+            return missing
+        self._wait_ticks = 0
+        self.index = nxt
+        leaving = self._stance & ~plan.active[nxt]
+        self._latch[leaving] = np.nan
+        self._probe[leaving] = 0.0
+        self._stance = plan.active[nxt].copy()
+        return np.zeros(0, dtype=int)
+
+    def _apply_corrections(self, q_d: np.ndarray) -> None:
+        """Latch, probe and release corrections of each limb's joints, into q_d (in place)."""
+        for c, frame in enumerate(self._frames):
+            latched = self._stance[c] and not np.isnan(self._latch[c, 0])
+            if latched:
+                # The latch already includes whatever probing brought the foot down.
+                self._probe[c] = 0.0
+            if latched or self._probe[c] > 0.0:
+                target = np.array([0.0, 0.0, -self._probe[c]])
+                if latched:
+                    target += self._latch[c] - self._site(q_d, c)
+                self._correction[c] = limb_correction(
+                    self.robot, q_d, frame, self._limbs[c], target, self.config.damping_m
+                )
+            else:
+                self._correction[c] *= self._decay
+            q_d[self._limb_q[c]] += self._correction[c]
+
+    def _site(self, q: np.ndarray, c: int) -> np.ndarray:
+        self.robot.forward(q)
+        return self.robot.data.oMf[self._frames[c]].translation.copy()

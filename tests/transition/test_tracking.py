@@ -1,0 +1,145 @@
+"""The plan tracker's clock, contact guard, probing and corrections, without the simulator: the
+robot is fed the plan's own states, and the contact detection is scripted."""
+
+import numpy as np
+import pytest
+
+from manway.errors import ConfigError
+from manway.robot import RobotModel
+from manway.transition import CONTACTS, load_default_plan
+from manway.transition.tracking import PlanTracker, TrackingConfig, limb_correction
+from manway.types import RobotState
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel()
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return load_default_plan("down")
+
+
+def _state(plan, i):
+    return RobotState(q=plan.q[i].copy(), v=plan.v[i].copy(), t=float(plan.t[i]))
+
+
+def _first_touchdown(plan, contact):
+    c = CONTACTS.index(contact)
+    return int(np.flatnonzero(plan.active[1:, c] & ~plan.active[:-1, c])[0]) + 1
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("probe_speed_mps", 0.0),
+        ("max_wait_s", -1.0),
+        ("release_tau_s", float("nan")),
+        ("damping_m", True),
+        ("debounce_ticks", 0),
+        ("debounce_ticks", 2.5),
+    ],
+)
+def test_config_rejects_bad_values(field, value):
+    with pytest.raises(ConfigError, match=field):
+        TrackingConfig(**{field: value})
+
+
+def test_rejects_a_plan_for_another_robot_and_a_bad_detection(robot, plan):
+    from dataclasses import replace
+
+    short = replace(plan, q=plan.q[:, :-1])
+    with pytest.raises(ConfigError, match="nq"):
+        PlanTracker(robot, short)
+    tracker = PlanTracker(robot, plan)
+    with pytest.raises(ConfigError, match="touching"):
+        tracker.step(_state(plan, 0), np.ones(4, dtype=bool))
+
+
+def test_clock_runs_one_sample_per_tick_while_contacts_are_as_planned(robot, plan):
+    tracker = PlanTracker(robot, plan)
+    for i in range(200):
+        _, tick = tracker.step(_state(plan, i), plan.active[i])
+        assert tick.index == i + 1 and not tick.waiting
+        np.testing.assert_array_equal(tick.stance, plan.active[i + 1])
+        assert tick.wbc.ok
+
+
+def test_clock_waits_for_an_undetected_touchdown_and_keeps_the_old_supports(robot, plan):
+    """The roller is planned down at the end of the first phase, when the front feet lift: if
+    MuJoCo does not see it, the clock stops there, the front feet stay in stance and the
+    roller's reference moves down at the probe speed; once it is seen, the clock runs on."""
+    gate = _first_touchdown(plan, "roller")
+    config = TrackingConfig(max_wait_s=0.5)
+    tracker = PlanTracker(robot, plan, config)
+    roller = CONTACTS.index("roller")
+    for i in range(gate - 1):
+        tracker.step(_state(plan, i), plan.active[i])
+    assert tracker.index == gate - 1
+    blind = plan.active[gate - 1].copy()
+    heights = []
+    for _ in range(200):
+        _, tick = tracker.step(_state(plan, gate - 1), blind)
+        assert tick.index == gate - 1 and tick.waiting == ("roller",)
+        assert tick.stance[:4].all() and not tick.stance[roller]
+        robot.forward(tick.q_d)
+        heights.append(robot.data.oMf[robot.roller_frames[0]].translation[2])
+    # 199 ticks of probing at 0.05 m/s lower the roller's reference by about 1 cm.
+    assert heights[0] - heights[-1] == pytest.approx(199 * 1e-3 * 0.05, rel=0.05)
+    assert tracker.waited_s == pytest.approx(0.2)
+    seen = blind.copy()
+    seen[roller] = True
+    for _ in range(config.debounce_ticks):
+        _, tick = tracker.step(_state(plan, gate - 1), seen)
+    assert tick.index == gate and not tick.waiting
+    np.testing.assert_array_equal(tick.stance, plan.active[gate])
+
+
+def test_gives_up_after_max_wait_and_holds_the_pose(robot, plan):
+    gate = _first_touchdown(plan, "roller")
+    tracker = PlanTracker(robot, plan, TrackingConfig(max_wait_s=0.05))
+    for i in range(gate - 1):
+        tracker.step(_state(plan, i), plan.active[i])
+    blind = plan.active[gate - 1]
+    for _ in range(80):
+        _, tick = tracker.step(_state(plan, gate - 1), blind)
+    assert tracker.timed_out == "roller"
+    assert tick.index == gate - 1 and tick.stance[:4].all()
+    # Seeing the roller now changes nothing: a timed-out tracker holds its pose.
+    seen = blind.copy()
+    seen[-1] = True
+    for _ in range(5):
+        _, tick = tracker.step(_state(plan, gate - 1), seen)
+    assert tick.index == gate - 1
+
+
+def test_stance_feet_are_latched_where_they_are(robot, plan):
+    """A stance foot measured 1 cm off its planned point: the leg's reference is corrected so
+    that, under the planned base, the foot is where it actually is."""
+    tracker = PlanTracker(robot, plan)
+    state = _state(plan, 0)
+    q = state.q.copy()
+    leg = robot.actuated_q_index[0:3]  # FR
+    q[leg] += (0.03, -0.02, 0.02)
+    robot.forward(q)
+    measured = robot.data.oMf[robot.foot_frames[0]].translation.copy()
+    for _ in range(3):
+        _, tick = tracker.step(RobotState(q=q, v=state.v, t=0.0), plan.active[0])
+    robot.forward(tick.q_d)
+    reference = robot.data.oMf[robot.foot_frames[0]].translation
+    np.testing.assert_allclose(reference, measured, atol=1e-3)
+
+
+def test_limb_correction_moves_the_frame_by_the_displacement(robot, plan):
+    q = plan.q[3000].copy()
+    frame = robot.foot_frames[2]
+    joints = robot.actuated_v_index[6:9]
+    robot.forward(q)
+    before = robot.data.oMf[frame].translation.copy()
+    d = np.array([0.004, -0.003, -0.005])
+    step = limb_correction(robot, q, frame, joints, d, damping_m=1e-4)
+    q2 = q.copy()
+    q2[robot.actuated_q_index[6:9]] += step
+    robot.forward(q2)
+    np.testing.assert_allclose(robot.data.oMf[frame].translation - before, d, atol=2e-4)

@@ -1,0 +1,91 @@
+"""Experiment 1 in closed loop: the shipped plans tracked in MuJoCo, and plans for trays 2 in
+closer or further apart (solved here: slow).
+
+Each run must end with all four feet on the target tray, the trunk level and where the plan
+ends, with no contact other than feet and roller on a tray, nothing but the contact points
+within reach of the manway's edges, and the drivers inside their torque limits.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from manway.cli import main
+from manway.geometry import TRAY_SPACING_M
+from manway.transition import TransitionConfig, plan_transition, save_plan
+from manway.transition.experiment import TransitionExperiment, load_transition, run_transition
+from manway.world import ColumnConfig
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+INCH_M = 0.0254
+
+
+def _check(metrics: dict, direction: str) -> None:
+    assert metrics["direction"] == direction
+    assert metrics["success"], metrics
+    assert metrics["plan_completed"] and not metrics["aborted"]
+    assert metrics["final_feet_on_target_tray"] == ["FL", "FR", "RL", "RR"]
+    assert metrics["unplanned_collisions"] == 0, metrics["unplanned_pairs_first_t_s"]
+    assert metrics["min_clearance_to_manway_edges_m"] > 0.0
+    assert metrics["final_base_position_error_m"] < 0.01
+    assert metrics["final_base_orientation_error_rad"] < 0.03
+    assert max(abs(a) for a in metrics["final_tilt_rad"]) < 0.05
+    assert metrics["max_base_position_error_m"] < 0.10
+    assert metrics["max_torque_ratio"] <= 1.0
+    assert metrics["qp_failures"] == 0
+    # The clock waits for touch-downs, but not for long: the plan is tracked, not replaced.
+    assert metrics["waited_for_touchdown_s"] < 1.0
+    assert metrics["duration_s"] == pytest.approx(8.0 + metrics["waited_for_touchdown_s"], abs=0.01)
+
+
+def test_down_through_the_cli(tmp_path):
+    out = tmp_path / "down"
+    path = EXPERIMENTS / "transition_down.toml"
+    assert (
+        main(["run", str(path), "--out", str(out), "--quiet", "--set", "output.video=false"]) == 0
+    )
+    metrics = json.loads((out / "metrics.json").read_text())
+    _check(metrics, "down")
+    assert (out / "fig6.png").stat().st_size > 10_000
+    assert metrics["config"]["direction"] == "down"
+
+
+def test_up():
+    config = load_transition(EXPERIMENTS / "transition_up.toml", ["output.video=false"])
+    _check(run_transition(config).metrics, "up")
+
+
+def test_bad_experiment_files_are_rejected(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('experiment = "transition"\ndirection = "sideways"\n')
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    path = EXPERIMENTS / "transition_down.toml"
+    assert main(["run", str(path), "--set", "tracking.max_wait_s=0"]) == 2
+    assert main(["run", str(path), "--set", "tracking.wbc.kp_leg=-1"]) == 2
+    assert main(["run", str(path), "--set", "plan='missing_plan'"]) == 2
+    assert main(["run", str(path), "--set", "tracking.velocity=1"]) == 2
+
+
+def test_a_plan_for_the_other_direction_is_rejected():
+    from manway.errors import ConfigError
+    from manway.transition import default_plan_path
+
+    config = TransitionExperiment(direction="down", plan=str(default_plan_path("up")))
+    with pytest.raises(ConfigError, match="goes up"):
+        run_transition(config)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("direction", ["down", "up"])
+@pytest.mark.parametrize("change_in", [-2, 2])
+def test_trays_two_inches_closer_or_further_apart(tmp_path, direction, change_in):
+    column = ColumnConfig(spacing_m=TRAY_SPACING_M + change_in * INCH_M)
+    plan = plan_transition(direction, TransitionConfig(column=column), progress=False)
+    assert plan.metadata["geometry"]["d_L_m"] == pytest.approx(column.spacing_m)
+    path = tmp_path / f"transition_{direction}"
+    save_plan(plan, path)
+    config = load_transition(
+        EXPERIMENTS / f"transition_{direction}.toml", [f"plan='{path}'", "output.video=false"]
+    )
+    _check(run_transition(config).metrics, direction)
