@@ -143,3 +143,20 @@ def test_limb_correction_moves_the_frame_by_the_displacement(robot, plan):
     q2[robot.actuated_q_index[6:9]] += step
     robot.forward(q2)
     np.testing.assert_allclose(robot.data.oMf[frame].translation - before, d, atol=2e-4)
+
+
+def test_a_non_finite_measurement_gives_a_finite_command_and_is_forgotten(robot, plan):
+    """NaN on the tick before the front feet lift off: the command stays finite, and the
+    lifted legs' references are finite again once the measurements are."""
+    gate = _first_touchdown(plan, "roller")
+    tracker = PlanTracker(robot, plan)
+    for i in range(gate - 1):
+        tracker.step(_state(plan, i), plan.active[i])
+    bad = _state(plan, gate - 1)
+    bad.q[8] = np.nan
+    motor, tick = tracker.step(bad, plan.active[gate])
+    assert not tick.wbc.ok
+    motor.validated(len(robot.actuated_joints))  # raises on a non-finite field
+    for i in range(gate, gate + 20):
+        motor, tick = tracker.step(_state(plan, i), plan.active[i])
+    assert not tick.stance[0] and tick.wbc.ok and np.isfinite(tick.q_d).all()

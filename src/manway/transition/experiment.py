@@ -60,6 +60,7 @@ __all__ = [
 ]
 
 _MIN_FINAL_HEIGHT_M = 0.18
+_DOWN = np.array([0.0, 0.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,7 @@ class TransitionExperiment:
     held after the plan ends, s. abort_base_error_m: the run stops (failed) when the base is
     this far from the plan. max_final_tilt_rad: roll and pitch bound of the final pose.
     clearance_every_ms: sampling period of the edge clearance, ms.
+    touch_tolerance_m: a foot or the roller this close above a tray counts as touching it.
     """
 
     experiment: str = "transition"
@@ -80,6 +82,7 @@ class TransitionExperiment:
     abort_base_error_m: float = 0.10
     max_final_tilt_rad: float = 0.15
     clearance_every_ms: int = 10
+    touch_tolerance_m: float = 0.002
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     output: OutputSpec = field(default_factory=OutputSpec)
 
@@ -88,7 +91,7 @@ class TransitionExperiment:
             raise ConfigError(f"experiment must be 'transition'. Got {self.experiment!r}")
         if self.direction not in ("down", "up"):
             raise ConfigError(f"direction must be 'down' or 'up'. Got {self.direction!r}")
-        for name in ("hold_s", "abort_base_error_m", "max_final_tilt_rad"):
+        for name in ("hold_s", "abort_base_error_m", "max_final_tilt_rad", "touch_tolerance_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"{name} must be finite and > 0. Got {value!r}")
@@ -181,16 +184,34 @@ class _Scene:
             for g in robot_geoms
             if (m.geom_contype[g] or m.geom_conaffinity[g]) and g not in self.contact_geom
         ]
+        self.contact_geoms = [m.geom(f"{leg}_foot").id for leg in FEET] + [m.geom("roller").id]
         self._fromto = np.zeros(6)
+        self._hit = np.zeros(1, dtype=np.int32)
 
-    def touching(self) -> np.ndarray:
-        """(5,) bool, CONTACTS order: contact points touching any tray."""
+    def tray_geoms(self, tray: int) -> list[int]:
+        return [g for g, k in self.tray_of_geom.items() if k == tray]
+
+    def touching(self, tolerance_m: float) -> np.ndarray:
+        """(5,) bool, CONTACTS order: contact points on a tray, i.e. in contact with one in
+        MuJoCo, or less than ``tolerance_m`` above one (straight down from the ball's centre).
+
+        The tolerance matters at a planned touch-down: the plan sets the contact down at zero
+        force, and an unloaded ball resting on the tray flickers in and out of MuJoCo's
+        contact list."""
         out = np.zeros(len(CONTACTS), dtype=bool)
         for c in self.plant.contacts():
             if c.body1 == "world" and c.body2 in self.contact_bodies:
                 out[self.contact_bodies[c.body2]] = True
             elif c.body2 == "world" and c.body1 in self.contact_bodies:
                 out[self.contact_bodies[c.body1]] = True
+        m, d = self.plant.model, self.plant.data
+        for i in np.flatnonzero(~out):
+            g = self.contact_geoms[i]
+            x = mujoco.mj_ray(
+                m, d, d.geom_xpos[g], _DOWN, None, 1, int(m.geom_bodyid[g]), self._hit
+            )
+            if x >= 0.0 and int(self._hit[0]) in self.tray_of_geom:
+                out[i] = x - m.geom_size[g][0] < tolerance_m
         return out
 
     def feet_on_tray(self, tray: int) -> list[str]:
@@ -258,6 +279,9 @@ def run_transition(
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         if config.output.video:
+            # The upper tray is drawn see-through: the robot spends half the run under it.
+            for g in scene.tray_geoms(0):
+                plant.model.geom_rgba[g, 3] = 0.35
             recorder = Recorder(
                 plant.model, out_dir / "run.mp4", fps=config.output.fps, camera="side"
             )
@@ -276,7 +300,7 @@ def run_transition(
     start = time.perf_counter()
     try:
         for tick in range(max_ticks):
-            touching = scene.touching()
+            touching = scene.touching(config.touch_tolerance_m)
             motor, info = tracker.step(state, touching)
             log.t.append(state.t)
             log.q.append(state.q)
@@ -338,6 +362,15 @@ def _base_error(q_plan: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(q[:3] - q_plan[:3])), float(np.linalg.norm(pin.log3(r_plan.T @ r)))
 
 
+def _longest_run(flags: np.ndarray) -> int:
+    """Length of the longest run of True in a boolean array."""
+    best = run = 0
+    for flag in flags:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best
+
+
 def _transition_time(t: np.ndarray, idx: np.ndarray, plan: TransitionPlan) -> float:
     """Time from the start until the plan clock reached its last sample (NaN if it did not), s."""
     end = np.flatnonzero(idx == plan.t.size - 1)
@@ -397,6 +430,7 @@ def transition_metrics(
         "min_clearance_to_manway_edges_m": float(np.min(a["clearance_m"])),
         "max_torque_ratio": float(np.max(a["torque_ratio"])),
         "qp_failures": int(np.sum(~a["wbc_ok"])),
+        "qp_failures_max_consecutive": _longest_run(~a["wbc_ok"]),
         "waited_for_touchdown_s": float(tracker.waited_s),
         "duration_s": _transition_time(a["t"], idx, plan),
         "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,

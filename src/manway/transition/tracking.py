@@ -9,7 +9,8 @@ model work on the simulated robot:
 
 - **Contact-guarded switches.** The plan clock advances one sample per tick, except in front
   of a sample where a contact is planned to touch down: it stops there until that contact is
-  detected (MuJoCo reports it touching a tray for ``debounce_ticks`` consecutive ticks). While
+  detected (the caller's detection says it is on a tray for ``debounce_ticks`` consecutive
+  ticks; :mod:`~.experiment` uses MuJoCo's contacts plus a 2 mm proximity). While
   it waits, nothing else changes: the contacts planned to lift off at the same instant stay in
   stance, so the robot never lifts a support before the next one carries weight.
 - **Probing.** While the clock waits, the waiting contact point's reference moves down
@@ -184,8 +185,9 @@ class PlanTracker:
 
     # ------------------------------------------------------------------------------ tick
     def step(self, state: RobotState, touching: np.ndarray) -> tuple[MotorCommand, TrackerTick]:
-        """One tick: ``touching`` (5,) bool, CONTACTS order, says which contact points MuJoCo
-        sees on a tray now (the plant's contact detection)."""
+        """One tick: ``touching`` (5,) bool, CONTACTS order, says which contact points are
+        detected on a tray now (the experiment's detection: MuJoCo's contacts, or 2 mm above
+        a tray)."""
         touching = np.asarray(touching, dtype=bool)
         if touching.shape != (_N,):
             raise ConfigError(f"touching must have shape ({_N},). Got {touching.shape}")
@@ -193,6 +195,8 @@ class PlanTracker:
         down = self._seen >= self.config.debounce_ticks
         plan, i = self.plan, self.index
         # Contacts whose current stance the robot has confirmed: latch where they are.
+        # A non-finite measurement latches NaN, which the corrections skip (and the QP falls
+        # back on): the next finite one latches again.
         for c in np.flatnonzero(self._stance[:4] & down[:4]):
             self._latch[c] = self._site(state.q, c)
         waiting = self._advance(down)
