@@ -57,7 +57,8 @@ _N = len(CONTACTS)
 class TrackingConfig:
     """Parameters of :class:`PlanTracker` (validated at construction).
 
-    wbc, impedance: the layer-5 controller (the WBC's friction coefficient is the plan's mu).
+    wbc, impedance: the layer-5 controller. The WBC's friction coefficient is the plan's mu
+        (0.6), and its leg gains are 4x the walking ones (swing legs carry the plan's motion).
     probe_speed_mps: how fast a waiting contact's reference moves down, m/s.
     max_wait_s: longest wait for one touch-down before the tracker gives up, s.
     debounce_ticks: consecutive ticks a contact must be seen touching to count as down.
@@ -66,7 +67,7 @@ class TrackingConfig:
         singular leg, e.g. a straight knee).
     """
 
-    wbc: WBCConfig = field(default_factory=lambda: WBCConfig(mu=0.6))
+    wbc: WBCConfig = field(default_factory=lambda: WBCConfig(mu=0.6, kp_leg=400.0, kd_leg=40.0))
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
     probe_speed_mps: float = 0.05
     max_wait_s: float = 1.0
