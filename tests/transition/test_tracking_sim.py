@@ -7,6 +7,7 @@ within reach of the manway's edges, and the drivers inside their torque limits.
 """
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -56,6 +57,14 @@ def test_up():
     _check(run_transition(config).metrics, "up")
 
 
+def test_down_at_another_manway_placement():
+    """The shipped plan, moved to a manway turned round (the side the approach experiment stops
+    on) and shifted: the same run."""
+    overrides = ["output.video=false", "manway.center=[0.8,-0.1]", f"manway.yaw={math.pi}"]
+    config = load_transition(EXPERIMENTS / "transition_down.toml", overrides)
+    _check(run_transition(config).metrics, "down")
+
+
 def test_bad_experiment_files_are_rejected(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('experiment = "transition"\ndirection = "sideways"\n')
@@ -65,6 +74,7 @@ def test_bad_experiment_files_are_rejected(tmp_path):
     assert main(["run", str(path), "--set", "tracking.wbc.kp_leg=-1"]) == 2
     assert main(["run", str(path), "--set", "plan='missing_plan'"]) == 2
     assert main(["run", str(path), "--set", "tracking.velocity=1"]) == 2
+    assert main(["run", str(path), "--set", "manway.size=[0.45,0.56]"]) == 2
 
 
 def test_a_plan_for_the_other_direction_is_rejected():

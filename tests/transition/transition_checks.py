@@ -8,6 +8,7 @@ import pinocchio as pin
 from manway.robot import RobotModel
 from manway.transition import CONTACTS, TransitionGeometry, support_margins
 from manway.transition.clearance import mujoco_collisions
+from manway.world import ColumnConfig
 
 FOOT_RADIUS = 0.02
 ROLLER_RADIUS = 0.03
@@ -95,11 +96,13 @@ def check_held_contacts(plan, robot: RobotModel) -> None:
                 assert np.abs(seg[-1] - seg[0]).max() < 1e-6
 
 
-def check_collisions(plan, every: int = 5) -> None:
-    """No robot-tray or robot-robot penetration deeper than 1 mm in MuJoCo's scene."""
+def check_collisions(plan, every: int = 5, column: ColumnConfig | None = None) -> None:
+    """No robot-tray or robot-robot penetration deeper than 1 mm in MuJoCo's scene (the default
+    column, or ``column``)."""
     step = int(round((plan.knot_t[1] - plan.knot_t[0]) / plan.dt))
     k = np.minimum(np.arange(len(plan.t)) // step, len(plan.knot_t) - 1)
     k1 = np.minimum(k + 1, len(plan.knot_t) - 1)
     allowed = plan.knot_held[k] | plan.knot_held[k1] | plan.active
-    report = mujoco_collisions(plan.q[::every], allowed[::every])
+    column = ColumnConfig() if column is None else column
+    report = mujoco_collisions(plan.q[::every], allowed[::every], column)
     assert report["worst_m"] == 0.0, report["pairs"]

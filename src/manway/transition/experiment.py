@@ -37,14 +37,15 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from manway.config import load, to_dict
-from manway.errors import ConfigError
-from manway.mission import OutputSpec
+from manway.errors import ConfigError, GeometryError
+from manway.mission import ManwaySpec, OutputSpec
 from manway.robot import RobotModel
 from manway.robot_description import FEET
 from manway.sim.loop import roll_pitch, unplanned_contacts
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
 from manway.transition.phases import CONTACTS
+from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
 from manway.transition.poses import TransitionGeometry
 from manway.transition.tracking import PlanTracker, TrackingConfig
@@ -68,7 +69,9 @@ class TransitionExperiment:
     """experiments/transition_*.toml: every parameter of the run.
 
     direction: ``down`` or ``up``. plan: path of a plan file (``.npz``/``.json`` or their
-    stem); empty for the shipped plan of ``direction``. hold_s: how long the last sample is
+    stem); empty for the shipped plan of ``direction``. manway: where the manway is (world);
+    the plan is moved there rigidly (:func:`~.placement.place_plan`), so its size must be the
+    plan's. hold_s: how long the last sample is
     held after the plan ends, s. abort_base_error_m: the run stops (failed) when the base is
     this far from the plan. max_final_tilt_rad: roll and pitch bound of the final pose.
     clearance_every_ms: sampling period of the edge clearance, ms.
@@ -78,6 +81,7 @@ class TransitionExperiment:
     experiment: str = "transition"
     direction: str = "down"
     plan: str = ""
+    manway: ManwaySpec = field(default_factory=ManwaySpec)
     hold_s: float = 1.5
     abort_base_error_m: float = 0.10
     max_final_tilt_rad: float = 0.15
@@ -253,14 +257,15 @@ def _borders_hole(m: mujoco.MjModel, g: int, manway) -> bool:
 
 
 def _plan(config: TransitionExperiment) -> TransitionPlan:
-    if not config.plan:
-        return load_default_plan(config.direction)
-    plan = load_plan(config.plan)
+    plan = load_plan(config.plan) if config.plan else load_default_plan(config.direction)
     if plan.direction != config.direction:
         raise ConfigError(
             f"plan {config.plan} goes {plan.direction}, the experiment says {config.direction}"
         )
-    return plan
+    try:
+        return place_plan(plan, config.manway.manway())
+    except GeometryError as exc:
+        raise ConfigError(f"manway: {exc}") from None
 
 
 def run_transition(
