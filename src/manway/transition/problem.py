@@ -272,7 +272,9 @@ def _compiled(functions: list[ca.Function], level: str) -> list[ca.Function]:
         library = _cache_dir() / f"transition_{digest}.so"
         if not library.is_file():
             library.parent.mkdir(parents=True, exist_ok=True)
-            partial = Path(tmp, library.name)
+            # Written beside its final name and renamed (atomic on one file system): another
+            # process building the same problem never loads a half-written library.
+            partial = library.with_name(f"{library.stem}.{os.getpid()}.partial")
             subprocess.run(
                 [
                     compiler,
@@ -287,7 +289,7 @@ def _compiled(functions: list[ca.Function], level: str) -> list[ca.Function]:
                 check=True,
                 capture_output=True,
             )
-            shutil.move(str(partial), library)
+            os.replace(partial, library)
     return [ca.external(fn.name(), str(library)) for fn in functions]
 
 
