@@ -39,6 +39,8 @@ def _first_touchdown(plan, contact):
         ("damping_m", True),
         ("debounce_ticks", 0),
         ("debounce_ticks", 2.5),
+        ("settle_s", -0.1),
+        ("settle_s", float("inf")),
     ],
 )
 def test_config_rejects_bad_values(field, value):
@@ -160,3 +162,27 @@ def test_a_non_finite_measurement_gives_a_finite_command_and_is_forgotten(robot,
     for i in range(gate, gate + 20):
         motor, tick = tracker.step(_state(plan, i), plan.active[i])
     assert not tick.stance[0] and tick.wbc.ok and np.isfinite(tick.q_d).all()
+
+
+def test_settle_holds_the_first_sample_then_the_clock_runs(robot, plan):
+    tracker = PlanTracker(robot, plan, TrackingConfig(settle_s=0.05))
+    for _ in range(50):
+        _, tick = tracker.step(_state(plan, 0), plan.active[0])
+        assert tick.index == 0 and not tick.waiting
+    _, tick = tracker.step(_state(plan, 0), plan.active[0])
+    assert tick.index == 1
+
+
+def test_settle_blends_from_the_first_measurement_to_the_plan_start(robot, plan):
+    tracker = PlanTracker(robot, plan, TrackingConfig(settle_s=0.1))
+    start = _state(plan, 0)
+    start.q[0] -= 0.03
+    bases = []
+    for _ in range(101):
+        _, tick = tracker.step(start, plan.active[0])
+        bases.append(tick.q_d[:3].copy())
+    np.testing.assert_allclose(bases[0], start.q[:3], atol=1e-12)
+    np.testing.assert_allclose(bases[50], plan.q[0, :3] - (0.015, 0, 0), atol=1e-9)
+    # The blend ends on the plan's start, and the clock then runs from it.
+    assert tick.index == 1
+    np.testing.assert_allclose(bases[100], plan.q[1, :3], atol=1e-12)

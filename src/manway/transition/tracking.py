@@ -65,6 +65,10 @@ class TrackingConfig:
     release_tau_s: time constant of the latch correction's decay after lift-off, s.
     damping_m: damping of the limb's least-squares step, m (keeps it bounded near a
         singular leg, e.g. a straight knee).
+    settle_s: before the clock starts, the reference moves from the robot's first measured
+        configuration to the plan's first sample over this long (a minimum-jerk blend on the
+        configuration manifold), s (>= 0): for a robot that starts near, not at, the plan's
+        first pose.
     """
 
     wbc: WBCConfig = field(default_factory=lambda: WBCConfig(mu=0.6, kp_leg=400.0, kd_leg=40.0))
@@ -74,16 +78,22 @@ class TrackingConfig:
     debounce_ticks: int = 3
     release_tau_s: float = 0.15
     damping_m: float = 0.01
+    settle_s: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name in ("wbc", "impedance", "debounce_ticks"):
+            if f.name in ("wbc", "impedance", "debounce_ticks", "settle_s"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"tracking.{f.name} must be a number. Got {value!r}")
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"tracking.{f.name} must be finite and > 0. Got {value!r}")
+        settle = self.settle_s
+        if isinstance(settle, bool) or not isinstance(settle, int | float):
+            raise ConfigError(f"tracking.settle_s must be a number. Got {settle!r}")
+        if not (math.isfinite(settle) and settle >= 0.0):
+            raise ConfigError(f"tracking.settle_s must be finite and >= 0. Got {settle!r}")
         ticks = self.debounce_ticks
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise ConfigError(f"tracking.debounce_ticks must be an integer >= 1. Got {ticks!r}")
@@ -167,6 +177,7 @@ class PlanTracker:
         self._limb_q = [np.array([robot.model.joints[j].idx_q for j in js]) for js in joints]
         self._decay = math.exp(-plan.dt / config.release_tau_s)
         self._max_wait_ticks = int(math.ceil(config.max_wait_s / plan.dt))
+        self._settle_ticks = int(round(config.settle_s / plan.dt))
         self.reset()
 
     def reset(self) -> None:
@@ -181,6 +192,8 @@ class PlanTracker:
         self._correction = [np.zeros(len(limb)) for limb in self._limbs]
         self._probe = np.zeros(_N)
         self._wait_ticks = 0
+        self._settled_ticks = 0
+        self._settle_from: np.ndarray | None = None
         self.wbc.reset()
         self.integrator.reset()
 
@@ -194,17 +207,24 @@ class PlanTracker:
             raise ConfigError(f"touching must have shape ({_N},). Got {touching.shape}")
         self._seen = np.where(touching, self._seen + 1, 0)
         down = self._seen >= self.config.debounce_ticks
-        plan, i = self.plan, self.index
+        plan = self.plan
         # Contacts whose current stance the robot has confirmed: latch where they are.
         # A non-finite measurement latches NaN, which the corrections skip (and the QP falls
         # back on): the next finite one latches again.
         for c in np.flatnonzero(self._stance[:4] & down[:4]):
             self._latch[c] = self._site(state.q, c)
+        if self._settle_from is None:
+            self._settle_from = state.q.copy()
+        settle_tick = self._settled_ticks
+        settling = settle_tick < self._settle_ticks
         waiting = self._advance(down)
         i = self.index
-        q_d = plan.q[i].copy()
-        moving = waiting.size == 0 and not self.done
-        v_d = plan.v[i].copy() if moving else np.zeros(self.robot.nv)
+        moving = waiting.size == 0 and not self.done and not settling
+        if settling:
+            q_d, v_d = self._settle_reference(settle_tick)
+        else:
+            q_d = plan.q[i].copy()
+            v_d = plan.v[i].copy() if moving else np.zeros(self.robot.nv)
         qdd_ff = plan.a[i] if moving else None
         self._apply_corrections(q_d)
         result = self.wbc.solve(state, q_d, v_d, self._stance, qdd_ff=qdd_ff)
@@ -217,6 +237,9 @@ class PlanTracker:
 
         Returns the contacts waited for (indices)."""
         plan = self.plan
+        if self._settled_ticks < self._settle_ticks:
+            self._settled_ticks += 1
+            return np.zeros(0, dtype=int)
         if self.index >= plan.t.size - 1:
             self.done = True
             return np.zeros(0, dtype=int)
@@ -257,6 +280,16 @@ class PlanTracker:
             else:
                 self._correction[c] *= self._decay
             q_d[self._limb_q[c]] += self._correction[c]
+
+    def _settle_reference(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
+        """q and v, on settle tick ``tick``, of the minimum-jerk blend from the first
+        measurement to the plan's start."""
+        duration = self._settle_ticks * self.plan.dt
+        u = tick * self.plan.dt / duration
+        s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+        s_dot = 30.0 * u**2 * (1.0 - u) ** 2 / duration
+        model, start, end = self.robot.model, self._settle_from, self.plan.q[0]
+        return pin.interpolate(model, start, end, s), s_dot * pin.difference(model, start, end)
 
     def _site(self, q: np.ndarray, c: int) -> np.ndarray:
         self.robot.forward(q)
