@@ -67,19 +67,27 @@ def _cmd_run(args: argparse.Namespace) -> int:
         result = run_approach(config, args.out, progress=not args.quiet)
         metrics = {k: v for k, v in result.metrics.items() if k != "config"}
         figure = "fig8.png"
+        video = ", run.mp4" if config.output.video else ""
+    elif kind == "descent":
+        from manway.descent import load_descent, run_descent
+
+        config = load_descent(args.experiment, args.set)
+        metrics = run_descent(config, args.out, progress=not args.quiet)
+        figure = "fig8.png, fig6.png"
+        video = ", run.mp4" if config.approach.output.video else ""
     elif kind == "transition":
         from manway.transition.experiment import load_transition, run_transition
 
         config = load_transition(args.experiment, args.set)
         metrics = run_transition(config, args.out, progress=not args.quiet).metrics
         figure = "fig6.png"
+        video = ", run.mp4" if config.output.video else ""
     else:
         raise ConfigError(f"{args.experiment}: unknown experiment {kind!r}")
     print(json.dumps(metrics, indent=2))
-    video = ", run.mp4" if config.output.video else ""
     print(f"wrote {args.out}/metrics.json, {figure}{video}")
     # A run that fails its own success criterion exits 1, so scripts can tell.
-    return 0 if metrics["success" if kind == "transition" else "reached_goal"] else 1
+    return 0 if metrics["reached_goal" if kind == "approach" else "success"] else 1
 
 
 def _cmd_transition_plan(args: argparse.Namespace) -> int:

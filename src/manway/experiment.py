@@ -30,7 +30,7 @@ from manway.sim.render import Recorder
 from manway.types import RobotState
 from manway.world import ColumnConfig, TrayConfig
 
-__all__ = ["ApproachResult", "load_approach", "run_approach"]
+__all__ = ["ApproachResult", "approach_column", "load_approach", "run_approach"]
 
 #: The leg's swing lasts about this long: the base moves on by v * this before touchdown.
 _SWING_LOOKAHEAD_S = 0.2
@@ -66,6 +66,7 @@ class ApproachResult:
     metrics: dict
     log: RunLog
     mission: ApproachMission
+    controller: Controller
     replans: list[ReplanRecord] = field(default_factory=list)
     touchdowns_world: list[tuple[float, str, np.ndarray]] = field(default_factory=list)
     manway_entries: list[tuple[float, str]] = field(default_factory=list)
@@ -134,7 +135,8 @@ class _Replanner:
         return safe
 
 
-def _column(config: ApproachConfig) -> ColumnConfig:
+def approach_column(config: ApproachConfig) -> ColumnConfig:
+    """The column of the experiment: its manway on the top tray, a solid tray below."""
     manway = config.manway.manway()
     return ColumnConfig(
         trays=(TrayConfig(manway=manway), TrayConfig(manway=None)),
@@ -148,12 +150,22 @@ def _column(config: ApproachConfig) -> ColumnConfig:
 
 
 def run_approach(
-    config: ApproachConfig, out_dir: Path | None = None, progress: bool = False
+    config: ApproachConfig,
+    out_dir: Path | None = None,
+    progress: bool = False,
+    plant: MuJoCoPlant | None = None,
+    recorder: Recorder | None = None,
 ) -> ApproachResult:
-    """Simulate the experiment; with ``out_dir``, write metrics.json, fig8.png and run.mp4."""
+    """Simulate the experiment; with ``out_dir``, write metrics.json, fig8.png and run.mp4.
+
+    A longer mission that goes on from the approach's end passes its own ``plant`` (built on
+    :func:`approach_column`, reset to the start) and ``recorder``, which this leaves open;
+    the result's ``controller`` is the one still driving the robot."""
     robot = RobotModel()
-    plant = MuJoCoPlant(column=_column(config))
-    plant.reset()
+    if plant is None:
+        plant = MuJoCoPlant(column=approach_column(config))
+        plant.reset()
+    own_recorder = recorder is None
     mission = ApproachMission(config, dt=plant.config.control_dt_s)
     replanner = _Replanner(
         mission.foothold_keepout, config.safety.replan_eps, config.safety.replan_margin_m, robot
@@ -162,11 +174,10 @@ def run_approach(
     controller = Controller(
         robot, ControllerConfig(), replan=replanner if config.safety.replanning else None
     )
-    recorder = None
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        if config.output.video:
+        if own_recorder and config.output.video:
             recorder = Recorder(plant.model, out_dir / "run.mp4", fps=config.output.fps)
 
     touchdowns: list[tuple[float, str, np.ndarray]] = []
@@ -217,13 +228,14 @@ def run_approach(
         )
     finally:
         bar.close()
-        if recorder is not None:
+        if own_recorder and recorder is not None:
             recorder.close()
     wall = time.perf_counter() - start
     result = ApproachResult(
         metrics={},
         log=log,
         mission=mission,
+        controller=controller,
         replans=replanner.records,
         touchdowns_world=touchdowns,
         manway_entries=entries,

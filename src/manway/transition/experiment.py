@@ -1,14 +1,17 @@
 """``manway run experiments/transition_{down,up}.toml``: the paper's experiment 1 in MuJoCo.
 
-A shipped (or given) plan is tracked by :class:`~.tracking.PlanTracker` in the column the plan
-was made for, from the plan's first configuration, then its last sample is held for
-``hold_s``. The run is judged on the simulated robot (:func:`transition_metrics`):
+A shipped (or given) plan, moved to the experiment's manway (:mod:`~.placement`), is tracked
+by :class:`~.tracking.PlanTracker` in that column from the plan's first configuration, then its
+last sample is held for ``hold_s``. :func:`track` is the loop alone, for a mission that arrives
+at the plan's start by other means (:mod:`manway.descent`). The run is judged on the simulated
+robot (:func:`transition_metrics`):
 
 - ``success``: the plan clock reached the end without a touch-down timeout, the base never
   strayed more than ``abort_base_error_m`` from the plan, no unplanned collision, and at the
   end all four feet touch the target tray (the lower one going down, the upper one going up)
   with the trunk level (tilt < ``max_final_tilt_rad``) and the base at least 0.18 m above it;
-- tracking errors: base position and orientation against the plan at the tracked sample; the
+- tracking errors: base position and orientation against the plan at the tracked sample (while
+  settling, against the blend onto the plan's start, see :class:`~.tracking.TrackingConfig`); the
   controller's own joint error against the reference it was given (the plan plus the
   stance-leg and probing corrections, see :mod:`~.tracking`); and the joints' deviation from
   the plan itself (which includes those corrections);
@@ -52,12 +55,15 @@ from manway.transition.tracking import PlanTracker, TrackingConfig
 from manway.world import ColumnConfig, TrayConfig
 
 __all__ = [
+    "Scene",
     "TransitionExperiment",
     "TransitionResult",
     "column_for",
     "load_transition",
     "run_transition",
+    "track",
     "transition_metrics",
+    "write_outputs",
 ]
 
 _MIN_FINAL_HEIGHT_M = 0.18
@@ -161,7 +167,7 @@ class TransitionResult:
     final_tray_feet: list = field(default_factory=list)
 
 
-class _Scene:
+class Scene:
     """What the run measures in the MuJoCo scene: contacts by tray, edge geoms, robot geoms."""
 
     def __init__(self, plant: MuJoCoPlant, column: ColumnConfig) -> None:
@@ -192,8 +198,11 @@ class _Scene:
         self._fromto = np.zeros(6)
         self._hit = np.zeros(1, dtype=np.int32)
 
-    def tray_geoms(self, tray: int) -> list[int]:
-        return [g for g, k in self.tray_of_geom.items() if k == tray]
+    def see_through_upper_tray(self) -> None:
+        """Draw the upper tray translucent: the robot spends half a transition under it."""
+        for g, k in self.tray_of_geom.items():
+            if k == 0:
+                self.plant.model.geom_rgba[g, 3] = 0.35
 
     def touching(self, tolerance_m: float) -> np.ndarray:
         """(5,) bool, CONTACTS order: contact points on a tray, i.e. in contact with one in
@@ -274,26 +283,55 @@ def run_transition(
     """Track the plan in MuJoCo; with ``out_dir``, write metrics.json, fig6.png and run.mp4."""
     plan = _plan(config)
     column = column_for(plan)
-    robot = RobotModel()
     plant = MuJoCoPlant(column=column)
-    state = plant.reset(q=plan.q[0])
-    scene = _Scene(plant, column)
-    tracker = PlanTracker(robot, plan, config.tracking)
+    plant.reset(q=plan.q[0])
+    scene = Scene(plant, column)
     recorder = None
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         if config.output.video:
-            # The upper tray is drawn see-through: the robot spends half the run under it.
-            for g in scene.tray_geoms(0):
-                plant.model.geom_rgba[g, 3] = 0.35
+            scene.see_through_upper_tray()
             recorder = Recorder(
                 plant.model, out_dir / "run.mp4", fps=config.output.fps, camera="side"
             )
+    try:
+        result = track(plant, scene, plan, config, recorder, progress)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    if out_dir is not None:
+        write_outputs(result, config, out_dir)
+    return result
+
+
+def write_outputs(result: TransitionResult, config: TransitionExperiment, out_dir: Path) -> None:
+    """metrics.json (with the configuration) and fig6.png into ``out_dir``."""
+    from manway.figures import plot_fig6
+
+    metrics = dict(result.metrics, config=to_dict(config))
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    plot_fig6(result, RobotModel(), out_dir / "fig6.png")
+
+
+def track(
+    plant: MuJoCoPlant,
+    scene: Scene,
+    plan: TransitionPlan,
+    config: TransitionExperiment,
+    recorder: Recorder | None = None,
+    progress: bool = False,
+) -> TransitionResult:
+    """Track ``plan`` from the plant's current state, then hold its end for ``hold_s``; the
+    result carries the log and :func:`transition_metrics`."""
+    robot = RobotModel()
+    tracker = PlanTracker(robot, plan, config.tracking)
+    state = plant.state()
     log = TransitionLog()
     result = TransitionResult(metrics={}, log=log, plan=plan)
     dt = plant.config.control_dt_s
-    max_ticks = int(round((plan.duration_s + config.tracking.max_wait_s * 4 + config.hold_s) / dt))
+    budget = plan.duration_s + config.tracking.settle_s + 4 * config.tracking.max_wait_s
+    max_ticks = int(round((budget + config.hold_s) / dt))
     hold_ticks = int(round(config.hold_s / dt))
     held = 0
     bar = tqdm(
@@ -329,7 +367,7 @@ def run_transition(
             for pair in pairs:
                 key = "/".join(pair)
                 result.unplanned_pairs.setdefault(key, float(state.t))
-            error = _base_error(plan.q[tracker.index], state.q)[0]
+            error = _base_error(info.q_d, state.q)[0]
             if error > config.abort_base_error_m:
                 result.aborted = f"base {error:.3f} m from the plan at t={state.t:.3f} s"
                 break
@@ -345,18 +383,10 @@ def run_transition(
                 bar.refresh()
     finally:
         bar.close()
-        if recorder is not None:
-            recorder.close()
     wall = time.perf_counter() - start
-    target = 1 if config.direction == "down" else 0
+    target = 1 if plan.direction == "down" else 0
     result.final_tray_feet = scene.feet_on_tray(target)
     result.metrics = transition_metrics(result, tracker, robot, config, target, wall)
-    if out_dir is not None:
-        from manway.figures import plot_fig6
-
-        metrics = dict(result.metrics, config=to_dict(config))
-        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        plot_fig6(result, robot, out_dir / "fig6.png")
     return result
 
 
@@ -394,7 +424,8 @@ def transition_metrics(
     a = result.log.arrays()
     plan = result.plan
     q, idx = a["q"], a["index"]
-    errors = np.array([_base_error(plan.q[i], qi) for i, qi in zip(idx, q, strict=True)])
+    # The base's reference is the plan's sample (or, while settling, the blend onto it).
+    errors = np.array([_base_error(r, qi) for r, qi in zip(a["q_d"], q, strict=True)])
     iq = robot.actuated_q_index
     revolute = np.array([name != "arm_extend" for name in robot.actuated_joints])
     own = np.abs(q[:, iq] - a["q_d"][:, iq])

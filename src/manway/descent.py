@@ -1,0 +1,258 @@
+"""``manway run experiments/descent.toml``: the whole way down, in one simulation.
+
+1. **Approach** (experiment 2, :mod:`manway.experiment`): walk round the manway under the CBF
+   filter and stop on its +x edge, facing it.
+2. **Gather**: the crawl moves each foot, one at a time, to where it stands in the descent
+   plan's first pose, the *gathered stance* (rear feet 0.22 m behind the front ones; see
+   docs/transition.md). The crawl's foothold hook returns those targets, the command is zero
+   velocity at the plan's trunk height, and ``h_gait`` is held negative so the crawl runs.
+3. **Descent** (experiment 1, :mod:`manway.transition.experiment`): the shipped down plan,
+   moved to this manway turned by pi (the approach ends on the manway's +x side, the plan
+   starts on the -x side of its own frame: :func:`~manway.transition.placement.place_plan`),
+   tracked after ``settle_s`` of holding its first pose.
+
+The run fails at the first stage that fails, and says which in ``failed_stage``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from manway.config import load, to_dict
+from manway.controller import Controller
+from manway.errors import ConfigError, GeometryError
+from manway.experiment import ApproachResult, approach_column, run_approach
+from manway.geometry import Manway
+from manway.locomotion import Command
+from manway.mission import ApproachConfig
+from manway.robot import RobotModel
+from manway.robot_description import FEET
+from manway.sim.loop import simulate
+from manway.sim.plant import MuJoCoPlant
+from manway.sim.render import Recorder
+from manway.transition.experiment import Scene, TransitionExperiment, TransitionResult, track
+from manway.transition.placement import place_plan
+from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
+
+__all__ = ["DescentExperiment", "GatherSpec", "load_descent", "run_descent"]
+
+
+@dataclass(frozen=True)
+class GatherSpec:
+    """The stance change between the approach and the descent.
+
+    timeout_s: the gather fails if the four feet are not re-placed within this, s.
+    max_foot_error_m: ...or if a re-placed foot ends further than this from its target, m.
+    max_start_offset_m: the approach's goal and the plan's first base position may be at most
+        this far apart (horizontally), m: a gather only re-places the feet.
+    settle_s: the descent holds the plan's first pose this long before its clock starts, s.
+    """
+
+    timeout_s: float = 12.0
+    max_foot_error_m: float = 0.03
+    max_start_offset_m: float = 0.05
+    settle_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("timeout_s", "max_foot_error_m", "max_start_offset_m", "settle_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"gather.{name} must be finite and > 0. Got {value!r}")
+
+
+@dataclass(frozen=True)
+class DescentExperiment:
+    """experiments/descent.toml: the approach's and the descent's parameters, and the gather's.
+
+    ``[approach]`` is an approach experiment (its manway is the one descended through);
+    ``[descent]`` a transition experiment whose direction must be ``down`` and whose manway
+    is not set (the plan goes to the approach's manway, turned by pi).
+    """
+
+    experiment: str = "descent"
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
+    gather: GatherSpec = field(default_factory=GatherSpec)
+    descent: TransitionExperiment = field(default_factory=TransitionExperiment)
+
+    def __post_init__(self) -> None:
+        if self.experiment != "descent":
+            raise ConfigError(f"experiment must be 'descent'. Got {self.experiment!r}")
+        if self.descent.direction != "down":
+            raise ConfigError(f"descent.direction must be 'down'. Got {self.descent.direction!r}")
+        if self.descent.manway != TransitionExperiment().manway:
+            raise ConfigError(
+                "descent.manway is the approach's manway turned by pi; set approach.manway"
+            )
+
+
+def load_descent(path: Path | str, overrides: list[str] = ()) -> DescentExperiment:
+    """The experiment file with ``key=value`` overrides, validated (ConfigError names the key)."""
+    return load(DescentExperiment, path, overrides)
+
+
+def descent_plan(config: DescentExperiment) -> TransitionPlan:
+    """The down plan at the approach's manway, turned by pi; checked against the approach's
+    goal."""
+    d = config.descent
+    plan = load_plan(d.plan) if d.plan else load_default_plan("down")
+    if plan.direction != "down":
+        raise ConfigError(f"descent.plan {d.plan} goes {plan.direction}, not down")
+    approach = config.approach.manway.manway()
+    turned = Manway(
+        center=approach.center,
+        size_x=approach.size_x,
+        size_y=approach.size_y,
+        yaw=approach.yaw + math.pi,
+    )
+    try:
+        plan = place_plan(plan, turned)
+    except GeometryError as exc:
+        raise ConfigError(f"approach.manway: {exc}") from None
+    goal = approach.to_world(np.asarray(config.approach.mission.goal, dtype=float))
+    offset = float(np.linalg.norm(plan.q[0, :2] - goal))
+    if offset > config.gather.max_start_offset_m:
+        raise ConfigError(
+            f"approach.mission.goal is {offset:.3f} m from the descent plan's start (at most "
+            f"gather.max_start_offset_m = {config.gather.max_start_offset_m}): the gather only "
+            f"re-places the feet"
+        )
+    return plan
+
+
+class _GatherFootholds:
+    """The crawl's foothold hook during the gather: each foot to its place in the plan's first
+    pose, whatever the crawl planned."""
+
+    def __init__(self, targets_xy: np.ndarray) -> None:
+        self.targets_xy = targets_xy
+        self.placed: dict[str, np.ndarray] = {}
+
+    def __call__(self, foot: str, planned_xy: np.ndarray) -> np.ndarray:
+        target = self.targets_xy[FEET.index(foot)].copy()
+        self.placed[foot] = target
+        return target
+
+
+def _gather(
+    plant: MuJoCoPlant,
+    controller: Controller,
+    plan: TransitionPlan,
+    robot: RobotModel,
+    spec: GatherSpec,
+    recorder: Recorder | None,
+) -> dict:
+    """Re-place the four feet with the crawl; returns the gather's metrics."""
+    targets = robot.foot_positions(plan.q[0])
+    hook = _GatherFootholds(targets[:, :2])
+    crawl = controller.locomotion.gaits["crawl"]
+    crawl.replan = hook
+    ground = float(np.mean(targets[:, 2])) - crawl.geometry.foot_radius_m
+    command = Command(height=float(plan.q[0, 2]) - ground)
+    start_t = plant.state().t
+    first = len(crawl.touchdowns)
+
+    def done(state) -> bool:
+        records = crawl.touchdowns[first:]
+        placed = {r.foot for r in records}
+        last = max((r.t_touchdown for r in records), default=math.inf)
+        # Every foot re-placed, and a little after the last touchdown (all four down).
+        return placed == set(FEET) and state.t >= last + 0.05
+
+    wall = time.perf_counter()
+    log = simulate(
+        plant,
+        controller,
+        lambda _state: command,
+        spec.timeout_s,
+        h_gait=-1.0,
+        recorder=recorder,
+        stop_fn=done,
+    )
+    state = plant.state()
+    feet = robot.foot_positions(state.q)
+    errors = np.linalg.norm(feet[:, :2] - targets[:, :2], axis=1)
+    complete = done(state)
+    return {
+        "ok": bool(complete and not log.fell and errors.max() <= spec.max_foot_error_m),
+        "completed": bool(complete),
+        "fell": bool(log.fell),
+        "fall_reason": log.fall_reason,
+        "foot_error_m": {foot: float(e) for foot, e in zip(FEET, errors, strict=True)},
+        "base_offset_from_plan_start_m": float(np.linalg.norm(state.q[:3] - plan.q[0, :3])),
+        "duration_s": float(state.t - start_t),
+        "wall_time_s": time.perf_counter() - wall,
+    }
+
+
+def run_descent(
+    config: DescentExperiment, out_dir: Path | None = None, progress: bool = False
+) -> dict:
+    """Approach, gather, descend in one plant; with ``out_dir``, write metrics.json, fig8.png
+    (the approach), fig6.png (the descent) and run.mp4. Returns the metrics."""
+    plan = descent_plan(config)
+    column = approach_column(config.approach)
+    if abs(column.spacing_m - plan.metadata["geometry"]["d_L_m"]) > 1e-9:
+        raise ConfigError(
+            f"the plan is for trays {plan.metadata['geometry']['d_L_m']} m apart, the column's "
+            f"are {column.spacing_m} m"
+        )
+    plant = MuJoCoPlant(column=column)
+    plant.reset()
+    scene = Scene(plant, column)
+    robot = RobotModel()
+    recorder = None
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if config.approach.output.video:
+            scene.see_through_upper_tray()
+            recorder = Recorder(plant.model, out_dir / "run.mp4", fps=config.approach.output.fps)
+    metrics: dict = {"success": False, "failed_stage": ""}
+    try:
+        approach = run_approach(config.approach, None, progress, plant=plant, recorder=recorder)
+        metrics["approach"] = approach.metrics
+        if not approach.metrics["reached_goal"]:
+            metrics["failed_stage"] = "approach"
+            return _finish(metrics, config, out_dir, approach, None)
+        metrics["gather"] = _gather(
+            plant, approach.controller, plan, robot, config.gather, recorder
+        )
+        if not metrics["gather"]["ok"]:
+            metrics["failed_stage"] = "gather"
+            return _finish(metrics, config, out_dir, approach, None)
+        tracking = replace(config.descent.tracking, settle_s=config.gather.settle_s)
+        descent = track(
+            plant, scene, plan, replace(config.descent, tracking=tracking), recorder, progress
+        )
+        metrics["descent"] = descent.metrics
+        metrics["success"] = bool(descent.metrics["success"])
+        metrics["failed_stage"] = "" if metrics["success"] else "descent"
+        return _finish(metrics, config, out_dir, approach, descent)
+    finally:
+        if recorder is not None:
+            recorder.close()
+
+
+def _finish(
+    metrics: dict,
+    config: DescentExperiment,
+    out_dir: Path | None,
+    approach: ApproachResult,
+    descent: TransitionResult | None,
+) -> dict:
+    """Write the outputs (with ``out_dir``) and return the metrics."""
+    if out_dir is not None:
+        from manway.figures import plot_fig6, plot_fig8
+
+        plot_fig8(approach, out_dir / "fig8.png")
+        if descent is not None:
+            plot_fig6(descent, RobotModel(), out_dir / "fig6.png")
+        record = dict(metrics, config=to_dict(config))
+        (out_dir / "metrics.json").write_text(json.dumps(record, indent=2))
+    return metrics
