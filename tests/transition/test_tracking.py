@@ -7,7 +7,7 @@ import pytest
 from manway.errors import ConfigError
 from manway.robot import RobotModel
 from manway.transition import CONTACTS, load_default_plan
-from manway.transition.tracking import PlanTracker, TrackingConfig, limb_correction
+from manway.transition.tracking import PlanTracker, TrackingConfig, limb_corrections
 from manway.types import RobotState
 
 
@@ -133,14 +133,15 @@ def test_stance_feet_are_latched_where_they_are(robot, plan):
     np.testing.assert_allclose(reference, measured, atol=1e-3)
 
 
-def test_limb_correction_moves_the_frame_by_the_displacement(robot, plan):
+def test_limb_corrections_move_the_frame_by_the_displacement(robot, plan):
     q = plan.q[3000].copy()
     frame = robot.foot_frames[2]
     joints = robot.actuated_v_index[6:9]
     robot.forward(q)
     before = robot.data.oMf[frame].translation.copy()
     d = np.array([0.004, -0.003, -0.005])
-    step = limb_correction(robot, q, frame, joints, d, damping_m=1e-4)
+    jacobian = robot.frame_jacobian(q, frame)[:3, joints]
+    (step,) = limb_corrections([jacobian], d[None], damping_m=1e-4)
     q2 = q.copy()
     q2[robot.actuated_q_index[6:9]] += step
     robot.forward(q2)

@@ -34,6 +34,7 @@ the same order as the WBC's :data:`~manway.control.wbc.CONTACT_POINTS`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -47,7 +48,7 @@ from manway.transition.phases import CONTACTS
 from manway.transition.plan_file import TransitionPlan
 from manway.types import MotorCommand, RobotState
 
-__all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_correction"]
+__all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_corrections"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _N = len(CONTACTS)
@@ -114,25 +115,20 @@ class TrackerTick:
     wbc: WBCResult
 
 
-def limb_correction(
-    robot: RobotModel,
-    q: np.ndarray,
-    frame_id: int,
-    limb_v: np.ndarray,
-    displacement_world: np.ndarray,
-    damping_m: float,
-) -> np.ndarray:
-    r"""Joint step (len(limb_v),) that moves a frame's origin by ``displacement_world`` (m).
+def limb_corrections(
+    jacobians: Sequence[np.ndarray], displacements_world: np.ndarray, damping_m: float
+) -> list[np.ndarray]:
+    r"""Joint steps that move points by ``displacements_world`` (k, 3) m, to first order.
 
-    Damped least squares on the limb's columns of the frame's Jacobian at q (base and other
-    limbs fixed): :math:`\delta = J^\top (J J^\top + \lambda^2 I)^{-1} d`. One step, so exact
-    to first order; the tracker re-solves it every tick from the plan's q.
+    ``jacobians[i]`` (3, n_i): point i's world-frame velocity Jacobian restricted to its limb's
+    n_i joints (base and other limbs held). Damped least squares, one 3 x 3 system per point
+    (solved as one batch): :math:`\delta_i = J_i^\top (J_i J_i^\top + \lambda^2 I)^{-1} d_i`.
+    The tracker re-solves them every tick from the plan's q, so the first-order error does not
+    accumulate.
     """
-    robot.forward(q)
-    pin.computeJointJacobians(robot.model, robot.data, q)
-    jac = pin.getFrameJacobian(robot.model, robot.data, frame_id, _LWA)[:3, limb_v]
-    gram = jac @ jac.T + damping_m**2 * np.eye(3)
-    return jac.T @ np.linalg.solve(gram, displacement_world)
+    grams = np.stack([j @ j.T for j in jacobians]) + damping_m**2 * np.eye(3)
+    weights = np.linalg.solve(grams, np.asarray(displacements_world)[..., None])[..., 0]
+    return [j.T @ w for j, w in zip(jacobians, weights, strict=True)]
 
 
 def _limb_joints(robot: RobotModel, frame_id: int) -> list[int]:
@@ -211,8 +207,9 @@ class PlanTracker:
         # Contacts whose current stance the robot has confirmed: latch where they are.
         # A non-finite measurement latches NaN, which the corrections skip (and the QP falls
         # back on): the next finite one latches again.
-        for c in np.flatnonzero(self._stance[:4] & down[:4]):
-            self._latch[c] = self._site(state.q, c)
+        latching = np.flatnonzero(self._stance[:4] & down[:4])
+        if latching.size:
+            self._latch[latching] = self._frame_positions(state.q)[latching]
         if self._settle_from is None:
             self._settle_from = state.q.copy()
         settle_tick = self._settled_ticks
@@ -264,20 +261,33 @@ class PlanTracker:
         return np.zeros(0, dtype=int)
 
     def _apply_corrections(self, q_d: np.ndarray) -> None:
-        """Latch, probe and release corrections of each limb's joints, into q_d (in place)."""
-        for c, frame in enumerate(self._frames):
-            latched = self._stance[c] and not np.isnan(self._latch[c, 0])
-            if latched:
-                # The latch already includes whatever probing brought the foot down.
-                self._probe[c] = 0.0
-            if latched or self._probe[c] > 0.0:
+        """Latch, probe and release corrections of each limb's joints, into q_d (in place).
+
+        The limbs are disjoint, so every limb's Jacobian at the uncorrected q_d (computed once)
+        is the one its own correction needs."""
+        latched = self._stance & ~np.isnan(self._latch[:, 0])
+        # A latched point already includes whatever probing brought it down.
+        self._probe[latched] = 0.0
+        corrected = latched | (self._probe > 0.0)
+        indices = np.flatnonzero(corrected)
+        if indices.size:
+            model, data = self.robot.model, self.robot.data
+            pin.computeJointJacobians(model, data, q_d)
+            pin.updateFramePlacements(model, data)
+            jacobians, targets = [], []
+            for c in indices:
+                frame = self._frames[c]
                 target = np.array([0.0, 0.0, -self._probe[c]])
-                if latched:
-                    target += self._latch[c] - self._site(q_d, c)
-                self._correction[c] = limb_correction(
-                    self.robot, q_d, frame, self._limbs[c], target, self.config.damping_m
-                )
-            else:
+                if latched[c]:
+                    target += self._latch[c] - data.oMf[frame].translation
+                jacobian = pin.getFrameJacobian(model, data, frame, _LWA)
+                jacobians.append(jacobian[:3, self._limbs[c]])
+                targets.append(target)
+            steps = limb_corrections(jacobians, np.array(targets), self.config.damping_m)
+            for c, step in zip(indices, steps, strict=True):
+                self._correction[c] = step
+        for c in range(_N):
+            if not corrected[c]:
                 self._correction[c] *= self._decay
             q_d[self._limb_q[c]] += self._correction[c]
 
@@ -291,6 +301,7 @@ class PlanTracker:
         model, start, end = self.robot.model, self._settle_from, self.plan.q[0]
         return pin.interpolate(model, start, end, s), s_dot * pin.difference(model, start, end)
 
-    def _site(self, q: np.ndarray, c: int) -> np.ndarray:
+    def _frame_positions(self, q: np.ndarray) -> np.ndarray:
+        """(5, 3) world positions of the contact frames at q."""
         self.robot.forward(q)
-        return self.robot.data.oMf[self._frames[c]].translation.copy()
+        return np.array([self.robot.data.oMf[f].translation for f in self._frames])
