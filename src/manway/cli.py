@@ -73,7 +73,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         config = load_descent(args.experiment, args.set)
         metrics = run_descent(config, args.out, progress=not args.quiet)
-        figure = "fig8.png, fig6.png"
+        figure = "fig8.png, fig6.png" + (", fig6_up.png" if config.climb_back else "")
         video = ", run.mp4" if config.approach.output.video else ""
     elif kind == "transition":
         from manway.transition.experiment import load_transition, run_transition

@@ -1,4 +1,4 @@
-"""``manway run experiments/descent.toml``: the whole way down, in one simulation.
+"""``manway run experiments/descent.toml``: the whole way down and back up, in one simulation.
 
 1. **Approach** (experiment 2, :mod:`manway.experiment`): walk round the manway under the CBF
    filter and stop on its +x edge, facing it.
@@ -9,7 +9,10 @@
 3. **Descent** (experiment 1, :mod:`manway.transition.experiment`): the shipped down plan,
    moved to this manway turned by pi (the approach ends on the manway's +x side, the plan
    starts on the -x side of its own frame: :func:`~manway.transition.placement.place_plan`),
-   tracked after ``settle_s`` of holding its first pose.
+   tracked after a ``settle_s`` blend onto its first pose.
+4. **Ascent** (with ``climb_back``): the shipped up plan, placed the same way. It starts where
+   the down plan ends (both are the same lower-tray pose), and it ends where the down plan
+   started, on the upper tray.
 
 The run fails at the first stage that fails, and says which in ``failed_stage``.
 """
@@ -27,7 +30,7 @@ import numpy as np
 from manway.config import load, to_dict
 from manway.controller import Controller
 from manway.errors import ConfigError, GeometryError
-from manway.experiment import ApproachResult, approach_column, run_approach
+from manway.experiment import approach_column, run_approach
 from manway.geometry import Manway
 from manway.locomotion import Command
 from manway.mission import ApproachConfig
@@ -36,11 +39,21 @@ from manway.robot_description import FEET
 from manway.sim.loop import simulate
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
-from manway.transition.experiment import Scene, TransitionExperiment, TransitionResult, track
+from manway.transition.experiment import Scene, TransitionExperiment, track
 from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
 
-__all__ = ["DescentExperiment", "GatherSpec", "load_descent", "run_descent"]
+__all__ = [
+    "DescentExperiment",
+    "GatherSpec",
+    "ascent_plan",
+    "descent_plan",
+    "load_descent",
+    "run_descent",
+]
+
+#: The ascent starts from the descent plan's last configuration: they must agree (q units).
+_CHAIN_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -71,24 +84,33 @@ class DescentExperiment:
     """experiments/descent.toml: the approach's and the descent's parameters, and the gather's.
 
     ``[approach]`` is an approach experiment (its manway is the one descended through);
-    ``[descent]`` a transition experiment whose direction must be ``down`` and whose manway
-    is not set (the plan goes to the approach's manway, turned by pi).
+    ``[descent]`` and ``[ascent]`` transition experiments whose directions must be ``down``
+    and ``up`` and whose manways are not set (the plans go to the approach's manway, turned by
+    pi). climb_back: run the ascent after the descent.
     """
 
     experiment: str = "descent"
     approach: ApproachConfig = field(default_factory=ApproachConfig)
     gather: GatherSpec = field(default_factory=GatherSpec)
     descent: TransitionExperiment = field(default_factory=TransitionExperiment)
+    climb_back: bool = True
+    ascent: TransitionExperiment = field(
+        default_factory=lambda: TransitionExperiment(direction="up")
+    )
 
     def __post_init__(self) -> None:
         if self.experiment != "descent":
             raise ConfigError(f"experiment must be 'descent'. Got {self.experiment!r}")
-        if self.descent.direction != "down":
-            raise ConfigError(f"descent.direction must be 'down'. Got {self.descent.direction!r}")
-        if self.descent.manway != TransitionExperiment().manway:
-            raise ConfigError(
-                "descent.manway is the approach's manway turned by pi; set approach.manway"
-            )
+        for name, direction in (("descent", "down"), ("ascent", "up")):
+            stage = getattr(self, name)
+            if stage.direction != direction:
+                raise ConfigError(
+                    f"{name}.direction must be {direction!r}. Got {stage.direction!r}"
+                )
+            if stage.manway != TransitionExperiment().manway:
+                raise ConfigError(
+                    f"{name}.manway is the approach's manway turned by pi; set approach.manway"
+                )
 
 
 def load_descent(path: Path | str, overrides: list[str] = ()) -> DescentExperiment:
@@ -96,13 +118,12 @@ def load_descent(path: Path | str, overrides: list[str] = ()) -> DescentExperime
     return load(DescentExperiment, path, overrides)
 
 
-def descent_plan(config: DescentExperiment) -> TransitionPlan:
-    """The down plan at the approach's manway, turned by pi; checked against the approach's
-    goal."""
-    d = config.descent
-    plan = load_plan(d.plan) if d.plan else load_default_plan("down")
-    if plan.direction != "down":
-        raise ConfigError(f"descent.plan {d.plan} goes {plan.direction}, not down")
+def _placed(config: DescentExperiment, name: str) -> TransitionPlan:
+    """The ``descent`` or ``ascent`` stage's plan at the approach's manway, turned by pi."""
+    stage = getattr(config, name)
+    plan = load_plan(stage.plan) if stage.plan else load_default_plan(stage.direction)
+    if plan.direction != stage.direction:
+        raise ConfigError(f"{name}.plan {stage.plan} goes {plan.direction}, not {stage.direction}")
     approach = config.approach.manway.manway()
     turned = Manway(
         center=approach.center,
@@ -111,9 +132,16 @@ def descent_plan(config: DescentExperiment) -> TransitionPlan:
         yaw=approach.yaw + math.pi,
     )
     try:
-        plan = place_plan(plan, turned)
+        return place_plan(plan, turned)
     except GeometryError as exc:
         raise ConfigError(f"approach.manway: {exc}") from None
+
+
+def descent_plan(config: DescentExperiment) -> TransitionPlan:
+    """The down plan at the approach's manway, turned by pi; checked against the approach's
+    goal."""
+    plan = _placed(config, "descent")
+    approach = config.approach.manway.manway()
     goal = approach.to_world(np.asarray(config.approach.mission.goal, dtype=float))
     offset = float(np.linalg.norm(plan.q[0, :2] - goal))
     if offset > config.gather.max_start_offset_m:
@@ -121,6 +149,18 @@ def descent_plan(config: DescentExperiment) -> TransitionPlan:
             f"approach.mission.goal is {offset:.3f} m from the descent plan's start (at most "
             f"gather.max_start_offset_m = {config.gather.max_start_offset_m}): the gather only "
             f"re-places the feet"
+        )
+    return plan
+
+
+def ascent_plan(config: DescentExperiment, down: TransitionPlan) -> TransitionPlan:
+    """The up plan placed like ``down``; it must start where ``down`` ends."""
+    plan = _placed(config, "ascent")
+    gap = float(np.max(np.abs(plan.q[0] - down.q[-1])))
+    if gap > _CHAIN_TOLERANCE:
+        raise ConfigError(
+            f"ascent.plan does not start where the descent's plan ends (largest difference "
+            f"{gap:.2e} in q): plan both for the same geometry and poses"
         )
     return plan
 
@@ -193,9 +233,11 @@ def _gather(
 def run_descent(
     config: DescentExperiment, out_dir: Path | None = None, progress: bool = False
 ) -> dict:
-    """Approach, gather, descend in one plant; with ``out_dir``, write metrics.json, fig8.png
-    (the approach), fig6.png (the descent) and run.mp4. Returns the metrics."""
+    """Approach, gather, descend (and climb back) in one plant; with ``out_dir``, write
+    metrics.json, fig8.png (the approach), fig6.png (the descent), fig6_up.png (the ascent)
+    and run.mp4. Returns the metrics."""
     plan = descent_plan(config)
+    up = ascent_plan(config, plan) if config.climb_back else None
     column = approach_column(config.approach)
     if abs(column.spacing_m - plan.metadata["geometry"]["d_L_m"]) > 1e-9:
         raise ConfigError(
@@ -214,45 +256,50 @@ def run_descent(
             scene.see_through_upper_tray()
             recorder = Recorder(plant.model, out_dir / "run.mp4", fps=config.approach.output.fps)
     metrics: dict = {"success": False, "failed_stage": ""}
+    stages: dict = {}
     try:
-        approach = run_approach(config.approach, None, progress, plant=plant, recorder=recorder)
-        metrics["approach"] = approach.metrics
-        if not approach.metrics["reached_goal"]:
+        stages["approach"] = run_approach(
+            config.approach, None, progress, plant=plant, recorder=recorder
+        )
+        metrics["approach"] = stages["approach"].metrics
+        if not metrics["approach"]["reached_goal"]:
             metrics["failed_stage"] = "approach"
-            return _finish(metrics, config, out_dir, approach, None)
+            return _finish(metrics, config, out_dir, stages)
         metrics["gather"] = _gather(
-            plant, approach.controller, plan, robot, config.gather, recorder
+            plant, stages["approach"].controller, plan, robot, config.gather, recorder
         )
         if not metrics["gather"]["ok"]:
             metrics["failed_stage"] = "gather"
-            return _finish(metrics, config, out_dir, approach, None)
+            return _finish(metrics, config, out_dir, stages)
         tracking = replace(config.descent.tracking, settle_s=config.gather.settle_s)
-        descent = track(
-            plant, scene, plan, replace(config.descent, tracking=tracking), recorder, progress
-        )
-        metrics["descent"] = descent.metrics
-        metrics["success"] = bool(descent.metrics["success"])
-        metrics["failed_stage"] = "" if metrics["success"] else "descent"
-        return _finish(metrics, config, out_dir, approach, descent)
+        stage = replace(config.descent, tracking=tracking)
+        stages["descent"] = track(plant, scene, plan, stage, recorder, progress)
+        metrics["descent"] = stages["descent"].metrics
+        if not metrics["descent"]["success"]:
+            metrics["failed_stage"] = "descent"
+            return _finish(metrics, config, out_dir, stages)
+        if up is not None:
+            stages["ascent"] = track(plant, scene, up, config.ascent, recorder, progress)
+            metrics["ascent"] = stages["ascent"].metrics
+            if not metrics["ascent"]["success"]:
+                metrics["failed_stage"] = "ascent"
+                return _finish(metrics, config, out_dir, stages)
+        metrics["success"] = True
+        return _finish(metrics, config, out_dir, stages)
     finally:
         if recorder is not None:
             recorder.close()
 
 
-def _finish(
-    metrics: dict,
-    config: DescentExperiment,
-    out_dir: Path | None,
-    approach: ApproachResult,
-    descent: TransitionResult | None,
-) -> dict:
-    """Write the outputs (with ``out_dir``) and return the metrics."""
+def _finish(metrics: dict, config: DescentExperiment, out_dir: Path | None, stages: dict) -> dict:
+    """Write the outputs of the stages that ran (with ``out_dir``) and return the metrics."""
     if out_dir is not None:
         from manway.figures import plot_fig6, plot_fig8
 
-        plot_fig8(approach, out_dir / "fig8.png")
-        if descent is not None:
-            plot_fig6(descent, RobotModel(), out_dir / "fig6.png")
+        plot_fig8(stages["approach"], out_dir / "fig8.png")
+        for name, figure in (("descent", "fig6.png"), ("ascent", "fig6_up.png")):
+            if name in stages:
+                plot_fig6(stages[name], RobotModel(), out_dir / figure)
         record = dict(metrics, config=to_dict(config))
         (out_dir / "metrics.json").write_text(json.dumps(record, indent=2))
     return metrics

@@ -1,40 +1,50 @@
-"""The whole way down in one simulation: approach (experiment 2), gather, descent (experiment 1)."""
+"""The whole way down and back up in one simulation: approach (experiment 2), gather, descent
+and ascent (experiment 1)."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from manway.cli import main
-from manway.descent import DescentExperiment, load_descent
+from manway.descent import DescentExperiment, ascent_plan, descent_plan, load_descent
 from manway.errors import ConfigError
+from manway.transition import default_plan_path, load_plan, save_plan
 
 EXPERIMENT = Path(__file__).resolve().parents[2] / "experiments" / "descent.toml"
 
 
 @pytest.mark.slow
-def test_approach_gather_and_descend(tmp_path):
+def test_approach_gather_descend_and_climb_back(tmp_path):
     out = tmp_path / "descent"
     args = ["run", str(EXPERIMENT), "--out", str(out), "--quiet"]
     assert main(args + ["--set", "approach.output.video=false"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["success"] and metrics["failed_stage"] == ""
-    approach, gather, descent = metrics["approach"], metrics["gather"], metrics["descent"]
+    approach, gather = metrics["approach"], metrics["gather"]
     assert approach["reached_goal"] and approach["feet_into_manway"] == 0
     assert approach["min_h_path"] >= 0.0
     assert gather["ok"] and not gather["fell"]
     assert max(gather["foot_error_m"].values()) < 0.03
-    assert descent["success"] and descent["unplanned_collisions"] == 0
-    assert descent["final_feet_on_target_tray"] == ["FL", "FR", "RL", "RR"]
-    assert descent["min_clearance_to_manway_edges_m"] > 0.0
-    assert descent["max_torque_ratio"] <= 1.0
-    for figure in ("fig8.png", "fig6.png"):
+    for name in ("descent", "ascent"):
+        stage = metrics[name]
+        assert stage["success"] and stage["unplanned_collisions"] == 0, name
+        assert stage["final_feet_on_target_tray"] == ["FL", "FR", "RL", "RR"]
+        assert stage["min_clearance_to_manway_edges_m"] > 0.0
+        assert stage["max_torque_ratio"] <= 1.0
+        assert stage["final_base_position_error_m"] < 0.01
+    for figure in ("fig8.png", "fig6.png", "fig6_up.png"):
         assert (out / figure).stat().st_size > 10_000
 
 
 def test_configuration_errors_are_named():
-    with pytest.raises(ConfigError, match="direction"):
+    with pytest.raises(ConfigError, match="descent.direction"):
         load_descent(EXPERIMENT, ["descent.direction='up'"])
+    with pytest.raises(ConfigError, match="ascent.direction"):
+        load_descent(EXPERIMENT, ["ascent.direction='down'"])
+    with pytest.raises(ConfigError, match="ascent.manway"):
+        load_descent(EXPERIMENT, ["ascent.manway.center=[0.0,0.0]"])
     with pytest.raises(ConfigError, match="approach.manway"):
         load_descent(EXPERIMENT, ["descent.manway.yaw=1.0"])
     with pytest.raises(ConfigError, match="gather.timeout_s"):
@@ -43,8 +53,6 @@ def test_configuration_errors_are_named():
 
 
 def test_an_approach_goal_away_from_the_plan_start_is_refused():
-    from manway.descent import descent_plan
-
     config = load_descent(EXPERIMENT, ["approach.mission.goal=[0.5,0.2]"])
     with pytest.raises(ConfigError, match="max_start_offset_m"):
         descent_plan(config)
@@ -53,3 +61,17 @@ def test_an_approach_goal_away_from_the_plan_start_is_refused():
     with pytest.raises(ConfigError, match="new plan"):
         descent_plan(config)
     assert DescentExperiment().descent.direction == "down"
+
+
+def test_the_ascent_must_start_where_the_descent_ends(tmp_path):
+    """An up plan for other trays does not chain onto the shipped down plan."""
+    config = load_descent(EXPERIMENT)
+    down = descent_plan(config)
+    assert ascent_plan(config, down).q[0] == pytest.approx(down.q[-1], abs=1e-9)
+    shifted = load_plan(default_plan_path("up"))
+    moved = shifted.q.copy()
+    moved[:, 2] += 0.01
+    save_plan(replace(shifted, q=moved), tmp_path / "up")
+    config = load_descent(EXPERIMENT, [f"ascent.plan='{tmp_path / 'up'}'"])
+    with pytest.raises(ConfigError, match="does not start where"):
+        ascent_plan(config, down)
