@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from manway.cli import main
-from manway.descent import DescentExperiment, ascent_plan, descent_plan, load_descent
+from manway.descent import DescentExperiment, ascent_plan, descent_plan, load_descent, run_descent
 from manway.errors import ConfigError
 from manway.transition import default_plan_path, load_plan, save_plan
 
@@ -75,3 +75,13 @@ def test_the_ascent_must_start_where_the_descent_ends(tmp_path):
     config = load_descent(EXPERIMENT, [f"ascent.plan='{tmp_path / 'up'}'"])
     with pytest.raises(ConfigError, match="does not start where"):
         ascent_plan(config, down)
+
+
+def test_a_plan_for_other_trays_is_refused_before_anything_runs(tmp_path):
+    plan = load_plan(default_plan_path("down"))
+    metadata = dict(plan.metadata)
+    metadata["geometry"] = dict(metadata["geometry"], d_L_m=0.5)
+    save_plan(replace(plan, metadata=metadata), tmp_path / "down")
+    config = load_descent(EXPERIMENT, [f"descent.plan='{tmp_path / 'down'}'"])
+    with pytest.raises(ConfigError, match="apart"):
+        run_descent(config)
