@@ -87,7 +87,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(json.dumps(metrics, indent=2))
     print(f"wrote {args.out}/metrics.json, {figure}{video}")
     # A run that fails its own success criterion exits 1, so scripts can tell.
-    return 0 if metrics["reached_goal" if kind == "approach" else "success"] else 1
+    return 0 if metrics["success"] else 1
 
 
 def _cmd_transition_plan(args: argparse.Namespace) -> int:

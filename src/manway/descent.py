@@ -190,8 +190,8 @@ def _gather(
     """Re-place the four feet with the crawl; returns the gather's metrics."""
     targets = robot.foot_positions(plan.q[0])
     hook = _GatherFootholds(targets[:, :2])
+    controller.locomotion.set_replan(hook)
     crawl = controller.locomotion.gaits["crawl"]
-    crawl.replan = hook
     ground = float(np.mean(targets[:, 2])) - crawl.geometry.foot_radius_m
     command = Command(height=float(plan.q[0, 2]) - ground)
     start_t = plant.state().t

@@ -28,7 +28,7 @@ from manway.sim.loop import RunLog, feet_touching, simulate
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
 from manway.types import RobotState
-from manway.world import ColumnConfig, TrayConfig
+from manway.world import ColumnConfig, manway_column
 
 __all__ = ["ApproachResult", "approach_column", "load_approach", "run_approach"]
 
@@ -137,16 +137,7 @@ class _Replanner:
 
 def approach_column(config: ApproachConfig) -> ColumnConfig:
     """The column of the experiment: its manway on the top tray, a solid tray below."""
-    manway = config.manway.manway()
-    return ColumnConfig(
-        trays=(TrayConfig(manway=manway), TrayConfig(manway=None)),
-        start_xy=config.start.position,
-        start_yaw=config.start.yaw,
-        column_center=tuple(manway.center_array),
-        # Nothing in the experiment reaches the column's wall, and its collision checks cost
-        # about a third of each physics step: the wall is drawn in the default scene only.
-        wall=False,
-    )
+    return manway_column(config.manway.manway(), config.start.position, config.start.yaw)
 
 
 def run_approach(
@@ -275,8 +266,10 @@ def approach_metrics(
         if d.event == "switch"
     ]
     tick_ms = 1e3 * a["tick_s"]
+    reached = bool(mission.phase == "done" and not result.log.fell)
     return {
-        "reached_goal": bool(mission.phase == "done" and not result.log.fell),
+        "success": reached,
+        "reached_goal": reached,
         "goal_position_error_m": goal_error,
         "goal_yaw_error_rad": float(yaw_error),
         "min_h_path": float(np.min(h_path[filter_on])) if np.any(filter_on) else math.nan,

@@ -20,7 +20,15 @@ from manway.errors import GeometryError
 from manway.geometry import TRAY_SPACING_M, Manway
 from manway.robot_description import MJCF_PATH
 
-__all__ = ["ColumnConfig", "TrayConfig", "WeirConfig", "build_scene", "scene_spec"]
+__all__ = [
+    "ColumnConfig",
+    "TrayConfig",
+    "WeirConfig",
+    "build_scene",
+    "manway_column",
+    "robot_body_ids",
+    "scene_spec",
+]
 
 #: Geoms of the column collide with the robot and with each other's free objects.
 _WORLD_CONTYPE = 1
@@ -271,3 +279,41 @@ def scene_spec(cfg: ColumnConfig = ColumnConfig()) -> mujoco.MjSpec:
 def build_scene(cfg: ColumnConfig = ColumnConfig()) -> mujoco.MjModel:
     """The compiled column scene with the robot."""
     return scene_spec(cfg).compile()
+
+
+def manway_column(
+    manway: Manway,
+    start_xy: tuple[float, float] | None = None,
+    start_yaw: float = 0.0,
+    spacing_m: float = TRAY_SPACING_M,
+    thickness_m: float = 0.02,
+) -> ColumnConfig:
+    """The experiments' column: ``manway`` in the top tray, a solid tray below, the column
+    centred on the manway. ``start_xy`` defaults to 0.3 m before the manway's -x edge.
+
+    No wall: nothing in an experiment reaches it, and its collision checks cost about a third
+    of each physics step (it is drawn in the default scene only)."""
+    if start_xy is None:
+        start_xy = tuple(manway.to_world(np.array([-0.5 * manway.size_x - 0.3, 0.0])))
+    return ColumnConfig(
+        trays=(TrayConfig(manway=manway), TrayConfig(manway=None)),
+        spacing_m=spacing_m,
+        thickness_m=thickness_m,
+        column_center=manway.center,
+        start_xy=start_xy,
+        start_yaw=start_yaw,
+        wall=False,
+    )
+
+
+def robot_body_ids(model: mujoco.MjModel) -> set[int]:
+    """Ids of the robot's bodies in a scene: the ``trunk`` and everything below it."""
+    trunk = model.body("trunk").id
+    out = set()
+    for b in range(model.nbody):
+        root = b
+        while model.body_parentid[root] != 0:
+            root = model.body_parentid[root]
+        if root == trunk:
+            out.add(b)
+    return out

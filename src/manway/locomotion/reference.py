@@ -16,7 +16,7 @@ import numpy as np
 
 from manway.conventions import base_rotation
 from manway.errors import CommandError
-from manway.locomotion.footholds import TouchdownRecord
+from manway.locomotion.footholds import ReplanFn, TouchdownRecord
 from manway.locomotion.leg_ik import LegKinematics, a1_legs
 from manway.robot_description import FEET, STANDING_ARM_Q
 from manway.types import RobotState
@@ -204,6 +204,8 @@ class Gait(Protocol):
 
     name: str
     touchdowns: list[TouchdownRecord]
+    #: The foothold re-planner applied to each planned touchdown (None: none).
+    replan: ReplanFn | None
 
     def start(self, previous: GaitReference) -> None:
         """Take over from ``previous`` (all feet in contact) at time ``previous.t``."""

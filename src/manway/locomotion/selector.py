@@ -162,6 +162,12 @@ class Locomotion:
         """The running gait's name."""
         return self.selector.gait
 
+    def set_replan(self, replan: ReplanFn | None) -> None:
+        """Hand both gaits a new foothold re-planner hook (None: none), from their next
+        planned touchdown on."""
+        for gait in self.gaits.values():
+            gait.replan = replan
+
     @property
     def log(self) -> list[GaitDecision]:
         """The selector's decisions."""

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,7 +16,14 @@ from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
 from manway.types import RobotState
 
-__all__ = ["FallCriteria", "RunLog", "feet_touching", "simulate", "unplanned_contacts"]
+__all__ = [
+    "FallCriteria",
+    "RunLog",
+    "bodies_touching_world",
+    "feet_touching",
+    "simulate",
+    "unplanned_contacts",
+]
 
 
 @dataclass(frozen=True)
@@ -31,8 +38,13 @@ class FallCriteria:
 
 def feet_touching(plant: MuJoCoPlant) -> np.ndarray:
     """(4,) bool, FEET order: which foot touches the world now."""
-    touching = np.zeros(4, dtype=bool)
-    names = {f"{leg}_foot": i for i, leg in enumerate(FEET)}
+    return bodies_touching_world(plant, [f"{leg}_foot" for leg in FEET])
+
+
+def bodies_touching_world(plant: MuJoCoPlant, bodies: Sequence[str]) -> np.ndarray:
+    """(len(bodies),) bool: which of these bodies touches the world now."""
+    touching = np.zeros(len(bodies), dtype=bool)
+    names = {name: i for i, name in enumerate(bodies)}
     for c in plant.contacts():
         if c.body1 == "world" and c.body2 in names:
             touching[names[c.body2]] = True

@@ -375,20 +375,14 @@ def mujoco_collisions(
     """
     from manway.conventions import q_pin_to_mj
     from manway.transition.phases import CONTACTS
-    from manway.world import build_scene
+    from manway.world import build_scene, robot_body_ids
 
     model = build_scene(column)
     data = mujoco.MjData(model)
     contact_geoms = {
         name: model.geom(name if name == "roller" else f"{name}_foot").id for name in CONTACTS
     }
-    robot_bodies = {model.body("trunk").id}
-    for b in range(model.nbody):
-        root = b
-        while model.body_parentid[root] != 0:
-            root = model.body_parentid[root]
-        if root in robot_bodies:
-            robot_bodies.add(b)
+    robot_bodies = robot_body_ids(model)
     pairs: dict[str, tuple[float, int]] = {}
     samples = set()
     for i, (qi, act) in enumerate(zip(q, active, strict=True)):

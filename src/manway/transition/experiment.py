@@ -40,19 +40,20 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from manway.config import load, to_dict
+from manway.conventions import base_rotation
 from manway.errors import ConfigError, GeometryError
 from manway.mission import ManwaySpec, OutputSpec
 from manway.robot import RobotModel
 from manway.robot_description import FEET
-from manway.sim.loop import roll_pitch, unplanned_contacts
+from manway.sim.loop import bodies_touching_world, roll_pitch, unplanned_contacts
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
-from manway.transition.phases import CONTACTS
+from manway.transition.phases import CONTACTS, ROLLER
 from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
 from manway.transition.poses import TransitionGeometry
 from manway.transition.tracking import PlanTracker, TrackingConfig
-from manway.world import ColumnConfig, TrayConfig
+from manway.world import ColumnConfig, manway_column, robot_body_ids
 
 __all__ = [
     "Scene",
@@ -124,15 +125,8 @@ def column_for(plan: TransitionPlan) -> ColumnConfig:
         raise ConfigError(
             f"the plan's upper tray is at z={geometry.upper_z_m} m; the column's top tray is at 0"
         )
-    manway = geometry.manway
-    return ColumnConfig(
-        trays=(TrayConfig(manway=manway), TrayConfig(manway=None)),
-        spacing_m=geometry.spacing_m,
-        thickness_m=geometry.thickness_m,
-        column_center=manway.center,
-        start_xy=tuple(manway.to_world(np.array([-0.5 * manway.size_x - 0.3, 0.0]))),
-        # Nothing in a transition reaches the wall, and its collision checks cost time.
-        wall=False,
+    return manway_column(
+        geometry.manway, spacing_m=geometry.spacing_m, thickness_m=geometry.thickness_m
     )
 
 
@@ -144,6 +138,7 @@ class TransitionLog:
     q: list = field(default_factory=list)
     index: list = field(default_factory=list)
     q_d: list = field(default_factory=list)
+    base_error: list = field(default_factory=list)
     stance: list = field(default_factory=list)
     touching: list = field(default_factory=list)
     waiting: list = field(default_factory=list)
@@ -173,7 +168,10 @@ class Scene:
     def __init__(self, plant: MuJoCoPlant, column: ColumnConfig) -> None:
         m = plant.model
         self.plant = plant
-        self.contact_bodies = {f"{leg}_foot": i for i, leg in enumerate(FEET)} | {"roller": 4}
+        # The contact points' bodies and geoms share their names; CONTACTS order.
+        self.contact_bodies = [c if c == ROLLER else f"{c}_foot" for c in CONTACTS]
+        self.contact_geoms = [m.geom(name).id for name in self.contact_bodies]
+        self._contact_index = {g: i for i, g in enumerate(self.contact_geoms)}
         manway = column.trays[0].manway
         self.edge_geoms = []
         self.tray_of_geom = {}
@@ -184,17 +182,13 @@ class Scene:
             self.tray_of_geom[g] = int(name[4 : name.index("_")])
             if name.startswith("tray0_plate") and _borders_hole(m, g, manway):
                 self.edge_geoms.append(g)
-        trunk = m.body("trunk").id
-        robot_geoms = [g for g in range(m.ngeom) if _in_subtree(m, m.geom_bodyid[g], trunk)]
-        self.contact_geom = {m.geom(f"{leg}_foot").id: i for i, leg in enumerate(FEET)} | {
-            m.geom("roller").id: 4
-        }
+        robot = robot_body_ids(m)
+        robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in robot]
         self.body_geoms = [
             g
             for g in robot_geoms
-            if (m.geom_contype[g] or m.geom_conaffinity[g]) and g not in self.contact_geom
+            if (m.geom_contype[g] or m.geom_conaffinity[g]) and g not in self._contact_index
         ]
-        self.contact_geoms = [m.geom(f"{leg}_foot").id for leg in FEET] + [m.geom("roller").id]
         self._fromto = np.zeros(6)
         self._hit = np.zeros(1, dtype=np.int32)
 
@@ -211,12 +205,7 @@ class Scene:
         The tolerance matters at a planned touch-down: the plan sets the contact down at zero
         force, and an unloaded ball resting on the tray flickers in and out of MuJoCo's
         contact list."""
-        out = np.zeros(len(CONTACTS), dtype=bool)
-        for c in self.plant.contacts():
-            if c.body1 == "world" and c.body2 in self.contact_bodies:
-                out[self.contact_bodies[c.body2]] = True
-            elif c.body2 == "world" and c.body1 in self.contact_bodies:
-                out[self.contact_bodies[c.body1]] = True
+        out = bodies_touching_world(self.plant, self.contact_bodies)
         m, d = self.plant.model, self.plant.data
         for i in np.flatnonzero(~out):
             g = self.contact_geoms[i]
@@ -233,7 +222,7 @@ class Scene:
         feet = set()
         for c in d.contact[: d.ncon]:
             for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                leg = self.contact_geom.get(int(g))
+                leg = self._contact_index.get(int(g))
                 if leg is not None and leg < 4 and self.tray_of_geom.get(int(other)) == tray:
                     feet.add(FEET[leg])
         return sorted(feet)
@@ -247,14 +236,6 @@ class Scene:
             for e in self.edge_geoms:
                 best = min(best, mujoco.mj_geomDistance(m, d, g, e, cap_m, self._fromto))
         return float(best)
-
-
-def _in_subtree(m: mujoco.MjModel, body: int, root: int) -> bool:
-    while body > 0:
-        if body == root:
-            return True
-        body = m.body_parentid[body]
-    return False
 
 
 def _borders_hole(m: mujoco.MjModel, g: int, manway) -> bool:
@@ -349,6 +330,9 @@ def track(
             log.q.append(state.q)
             log.index.append(info.index)
             log.q_d.append(info.q_d)
+            # The base's reference is the plan's sample (or, while settling, the blend onto it).
+            error = _base_error(info.q_d, state.q)
+            log.base_error.append(error)
             log.stance.append(info.stance)
             log.touching.append(touching)
             log.waiting.append(bool(info.waiting))
@@ -367,9 +351,8 @@ def track(
             for pair in pairs:
                 key = "/".join(pair)
                 result.unplanned_pairs.setdefault(key, float(state.t))
-            error = _base_error(info.q_d, state.q)[0]
-            if error > config.abort_base_error_m:
-                result.aborted = f"base {error:.3f} m from the plan at t={state.t:.3f} s"
+            if error[0] > config.abort_base_error_m:
+                result.aborted = f"base {error[0]:.3f} m from the plan at t={log.t[-1]:.3f} s"
                 break
             if tracker.timed_out:
                 result.aborted = f"no touch-down of {tracker.timed_out} within max_wait_s"
@@ -390,11 +373,10 @@ def track(
     return result
 
 
-def _base_error(q_plan: np.ndarray, q: np.ndarray) -> tuple[float, float]:
-    """(position error m, orientation error rad) of the base against the plan."""
-    r_plan = pin.Quaternion(q_plan[6], *q_plan[3:6]).toRotationMatrix()
-    r = pin.Quaternion(q[6], *q[3:6]).toRotationMatrix()
-    return float(np.linalg.norm(q[:3] - q_plan[:3])), float(np.linalg.norm(pin.log3(r_plan.T @ r)))
+def _base_error(q_ref: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """(position error m, orientation error rad) of the base against a reference."""
+    rotation = base_rotation(q_ref).T @ base_rotation(q)
+    return float(np.linalg.norm(q[:3] - q_ref[:3])), float(np.linalg.norm(pin.log3(rotation)))
 
 
 def _longest_run(flags: np.ndarray) -> int:
@@ -424,8 +406,7 @@ def transition_metrics(
     a = result.log.arrays()
     plan = result.plan
     q, idx = a["q"], a["index"]
-    # The base's reference is the plan's sample (or, while settling, the blend onto it).
-    errors = np.array([_base_error(r, qi) for r, qi in zip(a["q_d"], q, strict=True)])
+    errors = a["base_error"]
     iq = robot.actuated_q_index
     revolute = np.array([name != "arm_extend" for name in robot.actuated_joints])
     own = np.abs(q[:, iq] - a["q_d"][:, iq])

@@ -83,18 +83,15 @@ class TrackingConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name in ("wbc", "impedance", "debounce_ticks", "settle_s"):
+            if f.name in ("wbc", "impedance", "debounce_ticks"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"tracking.{f.name} must be a number. Got {value!r}")
-            if not (math.isfinite(value) and value > 0.0):
-                raise ConfigError(f"tracking.{f.name} must be finite and > 0. Got {value!r}")
-        settle = self.settle_s
-        if isinstance(settle, bool) or not isinstance(settle, int | float):
-            raise ConfigError(f"tracking.settle_s must be a number. Got {settle!r}")
-        if not (math.isfinite(settle) and settle >= 0.0):
-            raise ConfigError(f"tracking.settle_s must be finite and >= 0. Got {settle!r}")
+            # settle_s may be 0 (no settle); every other parameter must be positive.
+            bound = ">= 0" if f.name == "settle_s" else "> 0"
+            if not math.isfinite(value) or value < 0.0 or (value == 0.0 and bound == "> 0"):
+                raise ConfigError(f"tracking.{f.name} must be finite and {bound}. Got {value!r}")
         ticks = self.debounce_ticks
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise ConfigError(f"tracking.debounce_ticks must be an integer >= 1. Got {ticks!r}")
