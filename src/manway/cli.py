@@ -7,6 +7,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 import traceback
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -146,6 +147,27 @@ def _cmd_transition_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    """Serve the replay until Ctrl-C (exit 0), or with --export write it to one file."""
+    from manway.viewer import ReplayViewer, export_replay, open_replay
+
+    replay = open_replay(args.dir, args.run)
+    if args.export is not None:
+        summary = export_replay(replay, args.export)
+        print(f"wrote {args.export}: {summary.frames} frames, {summary.duration_s:.2f} s")
+        return 0
+    viewer = ReplayViewer(replay, port=args.port, title=str(replay.path.parent))
+    print(f"manway view: http://localhost:{viewer.port} (Ctrl-C to stop)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="manway", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -210,6 +232,15 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--out", type=Path, default=None, help="npz path (default: the shipped plan)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_transition_plan)
+
+    p = sub.add_parser("view", help="a run's interactive replay in the browser (docs/viewer.md)")
+    p.add_argument("dir", type=Path, help="a run directory (its replay.npz), or a campaign's")
+    p.add_argument("--port", type=int, default=8080, help="the server's port (default 8080)")
+    p.add_argument("--run", type=int, default=None, metavar="K", help="run K of a campaign DIR")
+    p.add_argument(
+        "--export", type=Path, default=None, metavar="FILE", help="write FILE (.html or .viser)"
+    )
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("plot", help="figures that need no simulator")
     plot = p.add_subparsers(dest="figure", required=True)
