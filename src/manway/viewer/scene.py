@@ -22,6 +22,10 @@ _ARROW_M_PER_N = 0.004
 _MIN_FORCE_N = 1.0
 _GHOST_RGB = (110, 150, 255)
 _GHOST_OPACITY = 0.3
+#: The camera frames at least this much of the scene, m.
+_MIN_VIEW_M = 0.8
+#: Colour factor of the trays below the top one.
+_LOWER_TRAY_SHADE = 0.6
 #: A frame whose base is this far below the top tray (m) is under it: the tray is drawn
 #: see-through for the whole replay.
 _BELOW_TOP_M = -0.05
@@ -55,11 +59,18 @@ class ReplayScene:
         under = bool(np.any(replay.frames["q"][:, 2] < _BELOW_TOP_M))
         for i, part in enumerate(static_meshes(model)):
             see_through = part.group == "tray0" and under
+            # The trays share one colour in the MJCF: the lower ones are drawn darker, so the
+            # manway shows as a hole onto them.
+            shade = (
+                _LOWER_TRAY_SHADE
+                if part.group.startswith("tray") and part.group != "tray0"
+                else 1.0
+            )
             scene.add_mesh_simple(
                 f"/column/{part.group}_{i}",
                 part.vertices,
                 part.faces,
-                color=_rgb(part.rgba),
+                color=_rgb(shade * part.rgba),
                 opacity=0.35
                 if see_through
                 else (float(part.rgba[3]) if part.rgba[3] < 1 else None),
@@ -141,11 +152,15 @@ class ReplayScene:
 
     def look_at_robot(self) -> None:
         """Point every new client's camera at the run: from behind-left and above the middle
-        of the base's path."""
-        centre = np.mean(self.replay.frames["q"][:, :3], axis=0)
+        of the base's path, far enough to see the path and the ellipses."""
+        base = self.replay.frames["q"][:, :3]
+        centre = 0.5 * (base.min(axis=0) + base.max(axis=0))
+        extent = max(float(np.ptp(base[:, :2], axis=0).max()), _MIN_VIEW_M)
+        for barrier in self.replay.ellipses().values():
+            extent = max(extent, 2.0 * max(barrier.a, barrier.b))
         camera = self.server.initial_camera
         camera.look_at = centre
-        camera.position = centre + np.array([-0.7, -1.0, 0.7])
+        camera.position = centre + extent * np.array([-0.4, -0.6, 0.55])
         camera.up = (0.0, 0.0, 1.0)
 
     def set_layer(self, name: str, visible: bool) -> None:

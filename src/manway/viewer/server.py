@@ -44,10 +44,11 @@ class ReplayViewer:
         step = 1.0 / float(meta["rate_hz"])
         self.time = gui.add_slider(
             "time (s)",
-            min=float(t[0]),
-            max=float(max(t[-1], t[0] + step)),
+            # Rounded to the microsecond: the clock's sums of 1 ms carry float noise.
+            min=round(float(t[0]), 6),
+            max=round(float(max(t[-1], t[0] + step)), 6),
             step=step,
-            initial_value=float(t[0]),
+            initial_value=round(float(t[0]), 6),
         )
         self.play = gui.add_button("play / pause")
         self.speed = gui.add_number("speed (x)", 1.0, min=0.01, max=100.0, step=0.01)
