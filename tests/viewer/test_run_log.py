@@ -38,6 +38,8 @@ def test_frames_hold_the_true_state(walk_run):
     assert q.shape == (walk_run.log.frames, walk_run.plant.model.nq)
     np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, atol=1e-9)
     np.testing.assert_allclose(q[0, :2], walk_run.plant.column.start_xy_m, atol=1e-12)
+    # IdealSensing: the policy observed the true state.
+    np.testing.assert_array_equal(walk_run.log.arrays()["q_observed"], q)
     assert 0.1 < q[-1, 0] - q[0, 0] < 0.45
 
 
@@ -50,7 +52,7 @@ def test_contact_forces_carry_the_robot_weight(walk_run):
     loaded = np.linalg.norm(force, axis=2) > 1.0
     assert np.all(force[:, :, 2][loaded] > 0.0)
     position = walk_run.log.arrays()["contact_position_world_m"]
-    assert np.all(np.isnan(position[~loaded & (np.linalg.norm(force, axis=2) == 0)]))
+    assert np.all(force[np.isnan(position[..., 0])] == 0.0)  # no contact, no force
     np.testing.assert_allclose(position[loaded][:, 2], 0.0, atol=5e-3)  # on the tray's top
 
 

@@ -38,6 +38,7 @@ _VERSION = 1
 _FRAME_FIELDS: dict[str, tuple[tuple[str, ...], str]] = {
     "t_s": ((), "f8"),
     "q": (("nq",), "f8"),
+    "q_observed": (("nq",), "f8"),
     "contact_force_world_N": (("contacts", "3"), "f8"),
     "contact_position_world_m": (("contacts", "3"), "f8"),
     "gait": ((), "i2"),
@@ -68,13 +69,14 @@ class RunLog:
     Attach it to :func:`manway.sim.loop.simulate` as a hook (it never stops the run); a run of
     several ``simulate`` calls on one plant (a mission's stages) shares one log sized for their
     summed budgets, with :meth:`begin_stage` naming each. A frame holds, at the tick's start:
-    the true q (Pinocchio order), the force the world exerts on each contact point (summed over
-    its contacts) and where, and from the policy's tick info when it has them (duck-typed): the
-    gait, its phase, the feet planned in contact and the others' planned touchdowns
-    (``info.reference``, a :class:`~manway.locomotion.GaitReference`), or the plan's reference
-    pose ``info.q_d``, its sample ``info.index``, its stance and the contacts it waits for (a
-    transition's tracker, :class:`~manway.transition.tracking.TrackerTick`). Frames past the
-    budget are counted in :attr:`dropped_frames`, not recorded.
+    the true q (Pinocchio order) and the one the policy observed, the force the world exerts on
+    each contact point (summed over its contacts) and where, and from the policy's tick info
+    when it has them (duck-typed): the gait, its phase, the feet planned in contact and the
+    others' planned touchdowns (``info.reference``, a
+    :class:`~manway.locomotion.GaitReference`), or the plan's reference pose ``info.q_d``, its
+    sample ``info.index``, its stance and the contacts it waits for (a transition's tracker,
+    :class:`~manway.transition.tracking.TrackerTick`). Frames past the budget are counted in
+    :attr:`dropped_frames`, not recorded.
 
     Args:
         plant: the plant the run steps (its model sizes q; its column is saved as the scene).
@@ -110,7 +112,7 @@ class RunLog:
         self._stages.append((float(self.plant.data.time), str(name)))
 
     def before_step(
-        self, tick: int, observation: Observation, info: Any, plant: MuJoCoPlant
+        self, tick: int, observation: Observation | None, info: Any, plant: MuJoCoPlant
     ) -> None:
         t = float(plant.data.time)
         if t + 1e-9 < self._next_t:
@@ -122,6 +124,7 @@ class RunLog:
         k, a = self.frames, self._arrays
         a["t_s"][k] = t
         a["q"][k] = plant.state().q
+        a["q_observed"][k] = observation.state.q if observation is not None else np.nan
         self._record_contacts(k, plant)
         reference = getattr(info, "reference", None)
         a["touchdown_target_world_m"][k] = np.nan
