@@ -151,6 +151,10 @@ def test_campaign_runs(tmp_path, walk_run):
         open_replay(tmp_path, 0)
     with pytest.raises(ConfigError, match="not a campaign directory"):
         run_directory(walk_run.directory, 0)
+    with pytest.raises(
+        ConfigError, match=r"is a campaign: choose a run with --run K \(runs: 0\.\.2\)"
+    ):
+        open_replay(tmp_path)
 
 
 def test_the_command_exits_2_on_bad_input(tmp_path, capsys, walk_run):

@@ -3,6 +3,9 @@ and :meth:`ReplayScene.show` to put every moving part where it was at one frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import mujoco
 import numpy as np
 import viser
 
@@ -20,10 +23,10 @@ LAYERS = ("robot", "ghost", "safety", "footholds", "forces")
 _ARROW_M_PER_N = 0.004
 #: A contact point's arrow is drawn above this force, N.
 _MIN_FORCE_N = 1.0
-_GHOST_RGB = (110, 150, 255)
-_GHOST_OPACITY = 0.3
+_GHOST_RGB = (70, 220, 120)
+_GHOST_OPACITY = 0.35
 #: The camera frames at least this much of the scene, m.
-_MIN_VIEW_M = 0.8
+_MIN_VIEW_M = 1.0
 #: Colour factor of the trays below the top one.
 _LOWER_TRAY_SHADE = 0.6
 #: A frame whose base is this far below the top tray (m) is under it: the tray is drawn
@@ -49,56 +52,21 @@ class ReplayScene:
         self.server, self.replay = server, replay
         model = build_scene(replay.column())
         self._bodies = sorted(robot_body_ids(model))
-        names = [model.body(b).name for b in self._bodies]
         self._poses = body_poses(model, replay.frames["q"])
         self._ghost_poses = body_poses(model, replay.frames["q_ref"])
         self.captions = captions(replay)
         scene = server.scene
         scene.set_up_direction("+z")
         self.layers = {name: scene.add_frame(f"/{name}", show_axes=False) for name in LAYERS}
-        under = bool(np.any(replay.frames["q"][:, 2] < _BELOW_TOP_M))
-        for i, part in enumerate(static_meshes(model)):
-            see_through = part.group == "tray0" and under
-            # The trays share one colour in the MJCF: the lower ones are drawn darker, so the
-            # manway shows as a hole onto them.
-            shade = (
-                _LOWER_TRAY_SHADE
-                if part.group.startswith("tray") and part.group != "tray0"
-                else 1.0
+        self._add_column(model)
+        self._frames = self._add_robot(model, "/robot", _rgb, None)
+        self._ghost: list[viser.FrameHandle] = []
+        if self._ghost_poses.valid.any():
+            # /ghost is the user's switch; /ghost/pose is hidden on frames without a plan.
+            self._ghost_pose = scene.add_frame("/ghost/pose", show_axes=False)
+            self._ghost = self._add_robot(
+                model, "/ghost/pose", lambda _: _GHOST_RGB, _GHOST_OPACITY
             )
-            scene.add_mesh_simple(
-                f"/column/{part.group}_{i}",
-                part.vertices,
-                part.faces,
-                color=_rgb(shade * part.rgba),
-                opacity=0.35
-                if see_through
-                else (float(part.rgba[3]) if part.rgba[3] < 1 else None),
-                side="double",
-            )
-        self._frames = [scene.add_frame(f"/robot/{name}", show_axes=False) for name in names]
-        self._ghost = []
-        has_ghost = bool(self._ghost_poses.valid.any())
-        if has_ghost:
-            self._ghost = [scene.add_frame(f"/ghost/{name}", show_axes=False) for name in names]
-        for i, geom in enumerate(robot_meshes(model)):
-            j = self._bodies.index(geom.body)
-            scene.add_mesh_simple(
-                f"/robot/{names[j]}/geom{i}",
-                geom.vertices,
-                geom.faces,
-                color=_rgb(geom.rgba),
-            )
-            if has_ghost:
-                scene.add_mesh_simple(
-                    f"/ghost/{names[j]}/geom{i}",
-                    geom.vertices,
-                    geom.faces,
-                    color=_GHOST_RGB,
-                    opacity=_GHOST_OPACITY,
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
         for name, line in outlines(replay).items():
             scene.add_line_segments(
                 f"/safety/{name}", _segments(line), OUTLINE_COLOURS[name], thickness=0.006
@@ -125,6 +93,48 @@ class ReplayScene:
         self._caption = scene.add_label("/caption", self.captions[0], font_screen_scale=1.2)
         self.frame = -1
         self.show(0)
+
+    def _add_column(self, model: mujoco.MjModel) -> None:
+        """The column's trays, weirs and wall; the top tray see-through if the robot goes
+        under it."""
+        under = bool(np.any(self.replay.frames["q"][:, 2] < _BELOW_TOP_M))
+        for i, part in enumerate(static_meshes(model)):
+            # The trays share one colour in the MJCF: the lower ones are drawn darker, so the
+            # manway shows as a hole onto them.
+            lower = part.group.startswith("tray") and part.group != "tray0"
+            opacity = float(part.rgba[3]) if part.rgba[3] < 1 else None
+            self.server.scene.add_mesh_simple(
+                f"/column/{part.group}_{i}",
+                part.vertices,
+                part.faces,
+                color=_rgb((_LOWER_TRAY_SHADE if lower else 1.0) * part.rgba),
+                opacity=0.35 if part.group == "tray0" and under else opacity,
+                side="double",
+            )
+
+    def _add_robot(
+        self,
+        model: mujoco.MjModel,
+        root: str,
+        colour: Callable[[np.ndarray], tuple[int, int, int]],
+        opacity: float | None,
+    ) -> list[viser.FrameHandle]:
+        """One frame per robot body under ``root`` (in ``self._bodies`` order), holding its
+        geoms; returns the frames."""
+        scene = self.server.scene
+        names = [model.body(b).name for b in self._bodies]
+        frames = [scene.add_frame(f"{root}/{name}", show_axes=False) for name in names]
+        for i, geom in enumerate(robot_meshes(model)):
+            scene.add_mesh_simple(
+                f"{root}/{model.body(geom.body).name}/geom{i}",
+                geom.vertices,
+                geom.faces,
+                color=colour(geom.rgba),
+                opacity=opacity,
+                cast_shadow=opacity is None,
+                receive_shadow=opacity is None,
+            )
+        return frames
 
     def _add_footholds(self) -> None:
         scene, marks = self.server.scene, footholds(self.replay)
@@ -155,7 +165,7 @@ class ReplayScene:
         of the base's path, far enough to see the path and the ellipses."""
         base = self.replay.frames["q"][:, :3]
         centre = 0.5 * (base.min(axis=0) + base.max(axis=0))
-        extent = max(float(np.ptp(base[:, :2], axis=0).max()), _MIN_VIEW_M)
+        extent = max(float(np.ptp(base, axis=0).max()), _MIN_VIEW_M)
         for barrier in self.replay.ellipses().values():
             extent = max(extent, 2.0 * max(barrier.a, barrier.b))
         camera = self.server.initial_camera
@@ -178,7 +188,7 @@ class ReplayScene:
                 handle.wxyz = poses.wxyz[k, b]
             if self._ghost:
                 ghost = self._ghost_poses
-                self.layers["ghost"].visible = bool(ghost.valid[k])
+                self._ghost_pose.visible = bool(ghost.valid[k])
                 for handle, b in zip(self._ghost, self._bodies, strict=True):
                     handle.position = ghost.position[k, b]
                     handle.wxyz = ghost.wxyz[k, b]
