@@ -76,7 +76,8 @@ class Browser:
         mid = next(self._ids)
         self._ws.send(json.dumps({"id": mid, "method": method, "params": params}))
         while True:
-            message = json.loads(self._ws.recv(timeout=60))
+            # Generous: a software-rendered screenshot on a loaded 2-core machine takes tens of s.
+            message = json.loads(self._ws.recv(timeout=300))
             if message.get("id") == mid:
                 if "error" in message:
                     raise RuntimeError(f"{method}: {message['error']}")
@@ -89,7 +90,7 @@ class Browser:
     def open(self, url: str) -> None:
         self.call("Page.navigate", url=url)
 
-    def wait_for_text(self, text: str, timeout_s: float = 60.0) -> None:
+    def wait_for_text(self, text: str, timeout_s: float = 180.0) -> None:
         """Until the page's text holds ``text``."""
         probe = f"document.body !== null && document.body.innerText.includes({json.dumps(text)})"
         self._wait(lambda: self.evaluate(probe), timeout_s)

@@ -18,10 +18,13 @@ from .browser import Browser, chromium_binary
 
 #: A pixel differs when a channel differs by more than this (0-255).
 _PIXEL_DIFF = 40
-#: The robot covers more pixels than this in a 1280 x 800 view (measured: ~15,000).
+#: The robot covers more pixels than this in a 1280 x 800 window (measured: 38,000; moving the
+#: timeline to its end changes 54,000 left of the control panel).
 _ROBOT_PIXELS = 2000
 #: Let the software renderer draw a frame or two after the scene changes, s.
 _SETTLE_S = 3.0
+#: The client fades the scene in when it first loads, s (measured: done within 6 s).
+_FADE_IN_S = 8.0
 
 
 def _changed(a: np.ndarray, b: np.ndarray, width: int | None = None) -> int:
@@ -46,7 +49,7 @@ def _serve(directory, port):
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120
     assert process.stdout is not None
     while time.monotonic() < deadline:
         ready, _, _ = select.select([process.stdout], [], [], 1.0)
@@ -71,7 +74,7 @@ def test_the_viewer_shows_the_robot_and_the_timeline_moves_it(walk_run, tmp_path
         browser = Browser(binary)
         browser.open(url)
         browser.wait_for_text("t = 0.00 s")  # the control panel's caption: frame 0 arrived
-        time.sleep(_SETTLE_S)
+        time.sleep(_FADE_IN_S)
         first = browser.screenshot(tmp_path / "first.png")
         # The same view with the robot hidden is the empty scene.
         assert browser.click_checkbox("robot")
