@@ -99,8 +99,11 @@ class Controller:
         state: RobotState,
         command: Command,
         h_gait: float | Callable[[np.ndarray], float | np.ndarray] = 1.0,
+        contact: np.ndarray | None = None,
     ) -> tuple[MotorCommand, TickInfo]:
-        """One tick at ``state.t``: the motor command and what led to it.
+        """One tick at ``state.t``: the motor command and what led to it; ``contact``, the
+        detected contacts ((5,) bool, CONTACT_POINTS order; None: trust the schedule), lets the
+        gaits hold a late foot in swing and put an early one in stance.
 
         The tick's one kinematics pass at the measured q gives the feet
         (:attr:`foot_positions_world`), for the gaits and a re-planner hook alike; the leg IK is
@@ -110,7 +113,14 @@ class Controller:
         start = clock()
         self.foot_positions_world = self.robot.foot_positions(state.q)
         kinematics_end = clock()
-        reference = self.locomotion.step(state.t, command, state, self.foot_positions_world, h_gait)
+        reference = self.locomotion.step(
+            state.t,
+            command,
+            state,
+            self.foot_positions_world,
+            h_gait,
+            None if contact is None else contact[:4],
+        )
         locomotion_end = clock()
         q_d, v_d = joint_targets(reference, self.robot, self.legs)
         # R^T a for R = R_z(yaw), written out (a 3 x 3 product costs more than the arithmetic).
@@ -208,4 +218,4 @@ class WalkingPolicy:
         self._state, self._context = state, None
         self._velocity_world = np.array(self.commands.velocity_world, dtype=float)
         command = self.commands(state, self.controller.locomotion.gait)
-        return self.controller.step(state, command, self.h_gait)
+        return self.controller.step(state, command, self.h_gait, observation.contact)

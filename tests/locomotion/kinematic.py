@@ -55,3 +55,36 @@ def rollout(
         refs.append(ref)
         state, feet = tracked_state(ref), ref.foot_position_world.copy()
     return refs
+
+
+def rollout_on_ground(
+    locomotion: Locomotion,
+    command: Command,
+    duration_s: float,
+    ground_offset_m: np.ndarray,
+    h_gait: float = 1.0,
+    dt: float = 1e-3,
+    offset_from_s: float = 0.01,
+    tolerance_m: float = 1e-3,
+) -> tuple[list[GaitReference], np.ndarray, np.ndarray]:
+    """A roll-out on ground that is ``ground_offset_m`` (4,) above the flat ground under each
+    foot from ``offset_from_s`` on (the robot stands on flat ground before).
+
+    The feet track their references but stop on their ground; a foot is detected in contact
+    when its centre is within ``tolerance_m`` of standing on it, and that is the gaits' contact
+    input. Returns the references and the measured feet (n, 4, 3) and contacts (n, 4) fed in.
+    """
+    radius = LegGeometry().foot_radius_m
+    state, feet = standing_state(), standing_feet()
+    refs, measured, detected = [], [], []
+    for k in range(int(round(duration_s / dt)) + 1):
+        t = k * dt
+        ground = radius + (ground_offset_m if t >= offset_from_s else np.zeros(4))
+        feet[:, 2] = np.maximum(feet[:, 2], ground)
+        contact = feet[:, 2] <= ground + tolerance_m
+        ref = locomotion.step(t, command, state, feet, h_gait, contact)
+        refs.append(ref)
+        measured.append(feet.copy())
+        detected.append(contact)
+        state, feet = tracked_state(ref), ref.foot_position_world.copy()
+    return refs, np.array(measured), np.array(detected)

@@ -149,15 +149,21 @@ def test_trot_tracks_the_command_without_falling(trot, record_property) -> None:
 
 def test_trot_moves_diagonal_pairs_together(trot) -> None:
     """The plan is a trot: FR with RL, FL with RR, never both pairs up, swings (1 - D) of the
-    time."""
+    time. Each foot's touchdown follows its detected contact (early on the way down, or late
+    by at most the double support), so pairs lift off together and land within it."""
     _, run = trot
     planned = run.arrays["planned_contact"]
+    config = TrotConfig()
     fr, fl, rr, rl = (FEET.index(f) for f in ("FR", "FL", "RR", "RL"))
-    np.testing.assert_array_equal(planned[:, fr], planned[:, rl])
-    np.testing.assert_array_equal(planned[:, fl], planned[:, rr])
+    liftoff = planned[:-1] & ~planned[1:]
+    np.testing.assert_array_equal(liftoff[:, fr], liftoff[:, rl])
+    np.testing.assert_array_equal(liftoff[:, fl], liftoff[:, rr])
     assert (planned[:, fr] | planned[:, fl]).all()
-    swing_fraction = (~planned[:, [fr, fl]]).mean(axis=0)
-    np.testing.assert_allclose(swing_fraction, 1.0 - TrotConfig().duty_factor, rtol=0.05)
+    assert (planned[:, rl] | planned[:, rr]).all()
+    swing_fraction = (~planned).mean(axis=0)
+    shortest = config.touchdown.early_fraction * config.swing_duration_s / config.period_s
+    longest = (config.swing_duration_s + config.double_support_s) / config.period_s
+    assert np.all((shortest <= swing_fraction) & (swing_fraction <= longest)), swing_fraction
 
 
 def test_trot_wbc_stays_in_control(trot, record_property) -> None:

@@ -24,6 +24,7 @@ from manway.locomotion.selector import (
     SelectorConfig,
 )
 from manway.locomotion.swing import Quintic, SwingTrajectory, min_jerk
+from manway.locomotion.touchdown import TouchdownConfig, search_down
 from manway.locomotion.trot import TROT_PAIRS, Trot, TrotConfig
 
 __all__ = [
@@ -45,6 +46,7 @@ __all__ = [
     "ReplanFn",
     "SelectorConfig",
     "SwingTrajectory",
+    "TouchdownConfig",
     "TouchdownRecord",
     "Trot",
     "TrotConfig",
@@ -54,4 +56,5 @@ __all__ = [
     "min_jerk",
     "predict_base_xy",
     "raibert_foothold",
+    "search_down",
 ]

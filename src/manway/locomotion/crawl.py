@@ -33,7 +33,7 @@ A new re-planner hook, a restart or a non-zero command makes every leg step agai
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,8 +48,15 @@ from manway.locomotion.footholds import (
     rotation_2d,
 )
 from manway.locomotion.leg_ik import LegGeometry
-from manway.locomotion.reference import Command, GaitReference, as_foot_positions
+from manway.locomotion.reference import Command, GaitReference, as_contact, as_foot_positions
 from manway.locomotion.swing import Quintic, SwingTrajectory
+from manway.locomotion.touchdown import (
+    TouchdownConfig,
+    early_stance,
+    early_touchdown,
+    late_stance,
+    search_down,
+)
 from manway.polygon import convex_hull_ccw, ray_exit, support_margin
 from manway.robot.names import FEET
 from manway.types import RobotState
@@ -86,6 +93,8 @@ class CrawlConfig:
     height_range_m: the commanded height H is clipped to this (min, max), m.
     stand_tolerance_m: at a zero command, a leg whose next foothold is this close to its last
         one does not step; with no leg left to step, the crawl stands (module docstring), m.
+    touchdown: what a late or an early detected touchdown does; a late foot holds the next
+        step back until it finds the ground (the other three feet carry the robot meanwhile).
 
     Defaults: T_step = 0.4 + 0.2 s, a 2.4 s cycle, so 0.1 m/s is a 0.24 m stride (the foot
     +-0.11 m about the hip point) and the speed limit 0.125 m/s. A 0.4 s shift keeps the base's
@@ -105,6 +114,7 @@ class CrawlConfig:
     max_yaw_rate_radps: float = 0.3
     height_range_m: tuple[float, float] = (0.20, 0.30)
     stand_tolerance_m: float = 0.01
+    touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
 
     def __post_init__(self) -> None:
         for name in (
@@ -234,12 +244,19 @@ class Crawl:
         self._shift: Quintic | None = None
         self._swing: SwingTrajectory | None = None
         self._swing_leg = -1
+        # The swing curve ended with no contact detected: the leg searches down for the ground.
+        self._searching = False
         self._last_planned.clear()
         self.standing = False
         self._started = True
 
     def step(
-        self, t: float, command: Command, state: RobotState, foot_positions_world: np.ndarray
+        self,
+        t: float,
+        command: Command,
+        state: RobotState,
+        foot_positions_world: np.ndarray,
+        contact: np.ndarray | None = None,
     ) -> GaitReference:
         """The crawl reference at time t (s, non-decreasing).
 
@@ -250,6 +267,14 @@ class Crawl:
             foot_positions_world: measured foot centres (4, 3), world, m. At touchdown a
                 foot's stance position is latched at its measured (x, y), on the ground (z one
                 foot radius above the gait's ground height).
+            contact: detected contacts (4,) bool, FEET order, or None (the schedule alone).
+                A contact of the swing leg detected late enough in its swing, the foot low
+                enough (:func:`~manway.locomotion.touchdown.early_touchdown`), ends the step at
+                once; a leg not detected when its curve ends stays in
+                swing, searching straight down
+                (:func:`~manway.locomotion.touchdown.search_down`), and the next step waits
+                for it. Either way its stance is latched at its measured position, z included,
+                and the next step starts then.
         """
         if not self._started:
             raise CommandError("Crawl.step called before Crawl.start")
@@ -259,6 +284,7 @@ class Crawl:
                 f"time must be finite and non-decreasing: t = {t!r} after {self._t_prev!r}"
             )
         feet_measured = as_foot_positions(foot_positions_world)
+        detected = as_contact(contact)
         p = self.config
         cmd = command.limited(p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m)
         self._t_prev = t
@@ -266,10 +292,42 @@ class Crawl:
             self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, dt
         )
 
+        due = self._step is not None and t - self._step_start >= self._shift_s + p.swing_duration_s
+        swing = self._swing
         if self._step is None:
             self._step = 0
             self._plan_step(t, cmd)
-        elif t - self._step_start >= self._shift_s + p.swing_duration_s:
+        elif (
+            swing is not None
+            and detected is not None
+            and detected[self._swing_leg]
+            and (
+                self._searching
+                or not due
+                and early_touchdown(
+                    p.touchdown,
+                    t,
+                    swing.t_start,
+                    swing.duration_s,
+                    feet_measured[self._swing_leg, 2],
+                    swing.end_world[2],
+                )
+            )
+        ):
+            # Touchdown detected before the curve ended, or found by the search after it.
+            found = feet_measured[self._swing_leg]
+            self._stance[self._swing_leg] = (
+                late_stance(p.touchdown, found, swing.end_world)
+                if self._searching
+                else early_stance(found, swing.end_world)
+            )
+            self._swing, self._searching = None, False
+            self._step_start = t
+            self._step += 1
+            self._plan_step(t, cmd)
+        elif due and swing is not None and detected is not None and not detected[self._swing_leg]:
+            self._searching = True
+        elif due:
             if self._swing is not None:
                 self._stance[self._swing_leg, :2] = feet_measured[self._swing_leg, :2]
                 self._stance[self._swing_leg, 2] = self._ground_z + self.geometry.foot_radius_m
@@ -298,6 +356,10 @@ class Crawl:
                 self._swing = self._plan_swing(leg, self._step_start + self._shift_s, t, cmd)
                 self._swing_leg = i
             positions[i], velocities[i], accelerations[i] = self._swing.evaluate(t)
+            if self._searching:
+                depth, vz = search_down(p.touchdown, t - self._swing.t_end)
+                positions[i, 2] -= depth
+                velocities[i, 2] = vz
             in_contact[i] = False
             touchdown[leg] = self._swing.end_world
         # The first step plans a shift, so there always is one by now.

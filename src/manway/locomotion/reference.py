@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Command",
+    "as_contact",
     "as_foot_positions",
     "Gait",
     "GaitReference",
@@ -223,9 +224,16 @@ class Gait(Protocol):
         ...
 
     def step(
-        self, t: float, command: Command, state: RobotState, foot_positions_world: np.ndarray
+        self,
+        t: float,
+        command: Command,
+        state: RobotState,
+        foot_positions_world: np.ndarray,
+        contact: np.ndarray | None = None,
     ) -> GaitReference:
-        """The reference at time t (s, non-decreasing between calls)."""
+        """The reference at time t (s, non-decreasing between calls); ``contact``, the detected
+        contacts ((4,) bool, FEET order), moves a touchdown to when the ground is found (None:
+        the schedule's)."""
         ...
 
 
@@ -241,6 +249,20 @@ def as_foot_positions(value: object) -> np.ndarray:
             f"foot_positions_world must be a finite (4, 3) array (FEET order, m). Got {value!r}"
         )
     return feet
+
+
+def as_contact(value: object) -> np.ndarray | None:
+    """``value`` as (4,) bool detected contacts (FEET order), or None for None.
+
+    Raises:
+        CommandError: another shape or dtype.
+    """
+    if value is None:
+        return None
+    contact = np.asarray(value)
+    if contact.shape != (4,) or contact.dtype != np.bool_:
+        raise CommandError(f"contact must be a (4,) bool array (FEET order). Got {value!r}")
+    return contact
 
 
 def measured_base(state: RobotState) -> tuple[np.ndarray, float, np.ndarray, float]:

@@ -180,6 +180,7 @@ class Locomotion:
         state: RobotState,
         foot_positions_world: np.ndarray,
         h_gait: float | Callable[[np.ndarray], float | np.ndarray],
+        contact: np.ndarray | None = None,
     ) -> GaitReference:
         """The gait reference at time t (s, non-decreasing).
 
@@ -189,11 +190,15 @@ class Locomotion:
             foot_positions_world: measured foot centres (4, 3), FEET order, world, m.
             h_gait: its value now, or a callable of the measured base position (x, y) world, m,
                 such as an ellipse barrier's ``h``.
+            contact: the detected foot contacts (4,) bool, FEET order; None trusts the
+                schedule. A late touchdown keeps the foot in swing, searching down; an early
+                one puts it in stance at once (see the gaits' ``step``).
 
         The first call starts the initial gait from the measured base pose (at rest) and feet.
 
         Raises:
-            CommandError: a non-finite h_gait, bad foot positions or time going backwards.
+            CommandError: a non-finite h_gait, bad foot positions or contacts, or time going
+                backwards.
         """
         h = float(h_gait(np.array(state.q[0:2], dtype=float)) if callable(h_gait) else h_gait)
         if not math.isfinite(h):
@@ -206,9 +211,14 @@ class Locomotion:
             self.gaits[self.gait].start(standing)
             self._started = True
         desired = self.selector.update(t, h)
-        reference = self.gaits[self.gait].step(t, command, state, foot_positions_world)
+        # A pending change waits for the schedule's all-feet-down instant, not for a late foot:
+        # until it happens the running gait follows its schedule alone.
+        running_contact = contact if desired == self.gait else None
+        reference = self.gaits[self.gait].step(
+            t, command, state, foot_positions_world, running_contact
+        )
         if desired != self.gait and reference.all_in_contact:
             self.gaits[desired].start(reference)
             self.selector.switch(t, h)
-            reference = self.gaits[desired].step(t, command, state, foot_positions_world)
+            reference = self.gaits[desired].step(t, command, state, foot_positions_world, contact)
         return reference

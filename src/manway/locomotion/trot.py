@@ -43,9 +43,17 @@ from manway.locomotion.leg_ik import LegGeometry
 from manway.locomotion.reference import (
     Command,
     GaitReference,
+    as_contact,
     as_foot_positions,
 )
 from manway.locomotion.swing import SwingTrajectory
+from manway.locomotion.touchdown import (
+    TouchdownConfig,
+    early_stance,
+    early_touchdown,
+    late_stance,
+    search_down,
+)
 from manway.robot.conventions import base_rotation
 from manway.robot.names import FEET
 from manway.types import RobotState
@@ -71,6 +79,8 @@ class TrotConfig:
         approaches the command.
     height_range_m: the commanded height H is clipped to this (min, max), m.
     max_height_rate_mps: the reference height approaches H at most this fast, m/s.
+    touchdown: what a late or an early detected touchdown does; a late foot searches at most
+        until the other pair lifts off.
 
     Defaults: T = 0.45 s and D = 0.6 give 0.18 s swings, 0.27 s stances and 45 ms double
     supports; a 0.07 m apex clears tray edges and small obstacles, and the swing's peak vertical
@@ -88,6 +98,7 @@ class TrotConfig:
     max_yaw_acceleration_radps2: float = 3.0
     height_range_m: tuple[float, float] = (0.20, 0.30)
     max_height_rate_mps: float = 0.1
+    touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
 
     def __post_init__(self) -> None:
         positive("TrotConfig.period_s", self.period_s)
@@ -170,10 +181,17 @@ class Trot:
         self._stance = previous.foot_position_world.copy()
         self._swing: dict[int, SwingTrajectory] = {}
         self._swing_id: list[int | None] = [None] * len(FEET)
+        # Feet whose swing curve ended with no contact detected, searching down for the ground.
+        self._searching = [False] * len(FEET)
         self._started = True
 
     def step(
-        self, t: float, command: Command, state: RobotState, foot_positions_world: np.ndarray
+        self,
+        t: float,
+        command: Command,
+        state: RobotState,
+        foot_positions_world: np.ndarray,
+        contact: np.ndarray | None = None,
     ) -> GaitReference:
         """The trot reference at time t (s, non-decreasing).
 
@@ -183,6 +201,14 @@ class Trot:
             foot_positions_world: measured foot centres (4, 3), world, m. At touchdown a
                 foot's stance position is latched at its measured (x, y), on the ground (z one
                 foot radius above the gait's ground height).
+            contact: detected contacts (4,) bool, FEET order, or None (the schedule alone).
+                A contact detected late enough in a swing, the foot low enough
+                (:func:`~manway.locomotion.touchdown.early_touchdown`), ends it at once; a
+                foot not detected when its curve ends stays in swing, searching straight down
+                (:func:`~manway.locomotion.touchdown.search_down`) until it is, its stance
+                then latched at its measured position, z included; or until the other pair
+                lifts off, when it is in stance as planned, at its measured (x, y) and the
+                search's depth.
         """
         if not self._started:
             raise CommandError("Trot.step called before Trot.start")
@@ -192,6 +218,7 @@ class Trot:
                 f"time must be finite and non-decreasing: t = {t!r} after {self._t_prev!r}"
             )
         feet_measured = as_foot_positions(foot_positions_world)
+        detected = as_contact(contact)
         p = self.config
         cmd = command.limited(p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m)
         self._t_prev = t
@@ -221,9 +248,10 @@ class Trot:
         period = p.period_s
         cycle = math.floor((t - self._t0) / period)
         u = (t - self._t0) - cycle * period
+        liftoffs = [j * 0.5 * period + p.double_support_s for j in range(len(TROT_PAIRS))]
+        pairs_swinging = [lo <= u < lo + p.swing_duration_s for lo in liftoffs]
         for j, pair in enumerate(TROT_PAIRS):
-            liftoff = j * 0.5 * period + p.double_support_s
-            swinging = liftoff <= u < liftoff + p.swing_duration_s
+            liftoff, swinging = liftoffs[j], pairs_swinging[j]
             if swinging:
                 phase = f"swing_{pair[0]}_{pair[1]}"
             for foot in pair:
@@ -241,15 +269,51 @@ class Trot:
                             # The measured world velocity (as measured_base's), at lift-off only.
                             (base_rotation(state.q) @ state.v[0:3])[:2],
                         )
-                    swing = self._swing[i]
-                    positions[i], velocities[i], accelerations[i] = swing.evaluate(t)
-                    in_contact[i] = False
-                    touchdown[foot] = swing.end_world
+                    swing = self._swing.get(i)
+                    if (
+                        swing is not None
+                        and detected is not None
+                        and detected[i]
+                        and early_touchdown(
+                            p.touchdown,
+                            t,
+                            swing.t_start,
+                            swing.duration_s,
+                            feet_measured[i, 2],
+                            swing.end_world[2],
+                        )
+                    ):
+                        self._land(i, early_stance(feet_measured[i], swing.end_world))
+                        swing = None
+                    if swing is None:  # landed before its curve ended
+                        positions[i] = self._stance[i]
+                    else:
+                        positions[i], velocities[i], accelerations[i] = swing.evaluate(t)
+                        in_contact[i] = False
+                        touchdown[foot] = swing.end_world
                 elif i in self._swing:
-                    del self._swing[i]
-                    self._stance[i, :2] = feet_measured[i, :2]
-                    self._stance[i, 2] = self._ground_z + self.geometry.foot_radius_m
-                    positions[i] = self._stance[i]
+                    swing = self._swing[i]
+                    depth, vz = search_down(p.touchdown, t - swing.t_end)
+                    if detected is None or (detected[i] and not self._searching[i]):
+                        del self._swing[i]
+                        self._stance[i, :2] = feet_measured[i, :2]
+                        self._stance[i, 2] = self._ground_z + self.geometry.foot_radius_m
+                        positions[i] = self._stance[i]
+                    elif detected[i]:
+                        self._land(i, late_stance(p.touchdown, feet_measured[i], swing.end_world))
+                        positions[i] = self._stance[i]
+                    elif pairs_swinging[1 - j]:
+                        # The other pair lifts off: the search ends, the foot is in stance as
+                        # planned, its reference where the search has got to.
+                        self._land(i, np.array([*feet_measured[i, :2], swing.end_world[2] - depth]))
+                        positions[i] = self._stance[i]
+                    else:
+                        self._searching[i] = True
+                        positions[i] = swing.end_world
+                        positions[i, 2] -= depth
+                        velocities[i, 2] = vz
+                        in_contact[i] = False
+                        touchdown[foot] = swing.end_world
 
         return GaitReference(
             t=t,
@@ -267,6 +331,12 @@ class Trot:
             foot_acceleration_world=accelerations,
             touchdown_world=touchdown,
         )
+
+    def _land(self, i: int, measured_world: np.ndarray) -> None:
+        """Foot i found the ground at ``measured_world`` (3,): its stance from now on."""
+        del self._swing[i]
+        self._searching[i] = False
+        self._stance[i] = measured_world
 
     def _plan_swing(
         self,
