@@ -22,6 +22,7 @@ returns the ingredients, not the sum:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -91,11 +92,13 @@ class ImpedanceIntegrator:
 
     def __init__(self, robot: RobotModel, config: ImpedanceConfig = ImpedanceConfig()) -> None:
         self.config = config
-        self._q_index = np.asarray(robot.actuated_q_index)
-        self._v_index = np.asarray(robot.actuated_v_index)
+        self._q_index = robot.actuated_q_slots
+        self._v_index = robot.actuated_v_slots
         self.q_lower = np.asarray(robot.limits.q_lower, dtype=float)
         self.q_upper = np.asarray(robot.limits.q_upper, dtype=float)
         self.effort_limit = np.asarray(robot.limits.effort, dtype=float)
+        self._minus_effort_limit = -self.effort_limit
+        self._effort_limits = self.effort_limit.tolist()
         self._sizes = (robot.nq, robot.nv)
         self.clipped_ticks = 0
         c = config
@@ -145,12 +148,8 @@ class ImpedanceIntegrator:
         qd = _vector("state.v", state.v, nv)[self._v_index]
         qdd = _vector("qdd_star", qdd_star, nv)[self._v_index]
         tau = self._clipped(_vector("tau_star", tau_star, self.kp.size))
-        if not (
-            np.isfinite(q).all()
-            and np.isfinite(qd).all()
-            and np.isfinite(qdd).all()
-            and np.isfinite(tau).all()
-        ):
+        # One test over every input (numpy's reductions cost more than the math on 68 floats).
+        if not all(map(math.isfinite, (*q.tolist(), *qd.tolist(), *qdd.tolist(), *tau.tolist()))):
             return self._hold(tau)
         dt, gamma = self.config.dt_s, self.config.gamma
         qd_prev = qd if self._qd_prev is None else self._qd_prev
@@ -158,8 +157,10 @@ class ImpedanceIntegrator:
         # Huge finite inputs may overflow to inf: that is the hold, not a warning.
         with np.errstate(over="ignore", invalid="ignore"):
             qd_n = qd_blend + dt * qdd
-            q_n = np.clip(q + dt * qd_blend + 0.5 * dt * dt * qdd, self.q_lower, self.q_upper)
-        if not (np.isfinite(qd_n).all() and np.isfinite(q_n).all()):
+            q_n = q + dt * qd_blend + 0.5 * dt * dt * qdd
+            # np.clip's own checks cost more than the two ufuncs it comes down to.
+            np.minimum(np.maximum(q_n, self.q_lower, out=q_n), self.q_upper, out=q_n)
+        if not all(map(math.isfinite, (*qd_n.tolist(), *q_n.tolist()))):
             return self._hold(tau)
         self._qd_prev = qd_n
         self._last = MotorCommand(q=q_n, dq=qd_n, kp=self.kp, kd=self.kd, tau=tau)
@@ -167,8 +168,10 @@ class ImpedanceIntegrator:
 
     def _clipped(self, tau_star: np.ndarray) -> np.ndarray:
         """tau* clipped to the effort limits (a copy; NaN stays NaN), counted in clipped_ticks."""
-        tau = np.clip(tau_star, -self.effort_limit, self.effort_limit)
-        if (np.abs(tau_star) > self.effort_limit).any():
+        tau = np.minimum(np.maximum(tau_star, self._minus_effort_limit), self.effort_limit)
+        # On floats: numpy's reductions cost more than 17 comparisons (NaN is never beyond).
+        limits = self._effort_limits
+        if any(abs(t) > limits[i] for i, t in enumerate(tau_star.tolist())):
             self.clipped_ticks += 1
         return tau
 

@@ -161,10 +161,12 @@ class QpBackend(ABC):
         give a failed solution (``solved`` False, the cause in ``status``); the backend is not
         called with NaN data or inverted bounds, so its warm start survives.
         """
-        if not (_finite(g) and _finite(K)) or np.isnan(lower).any() or np.isnan(upper).any():
-            return QpSolution(np.full(self.n, np.nan), False, "input not finite", 0)
-        # Some backends (ProxQP, DAQP) report an inverted bound pair as solved.
-        if (lower > upper).any():
+        # lower <= upper fails on a NaN bound as on an inverted pair: one test for the usual
+        # case, the two causes told apart only when it fails.
+        if not ((lower <= upper).all() and _finite(g) and _finite(K)):
+            if not (_finite(g) and _finite(K)) or np.isnan(lower).any() or np.isnan(upper).any():
+                return QpSolution(np.full(self.n, np.nan), False, "input not finite", 0)
+            # Some backends (ProxQP, DAQP) report an inverted bound pair as solved.
             return QpSolution(np.full(self.n, np.nan), False, "infeasible: lower > upper", 0)
         try:
             solution = self._solve(g, K, lower, upper)
@@ -175,11 +177,14 @@ class QpBackend(ABC):
         if solution.solved:
             # A backend that calls an ill-conditioned problem solved can still break a bound by
             # a wide margin (DAQP: torques 27 % over their limit on a non-unit quaternion's
-            # dynamics); far past every backend's tolerance, that is a failed solve.
+            # dynamics); far past every backend's tolerance, that is a failed solve. The slack
+            # is at least the tolerance itself, so the per-row slack is only needed beyond it.
             row = K @ solution.x
-            slack = _RESIDUAL_TOLERANCE * (1.0 + np.minimum(np.abs(lower), np.abs(upper)))
-            if np.any(row < lower - slack) or np.any(row > upper + slack):
-                return QpSolution(solution.x, False, "bounds violated", solution.iterations)
+            excess = np.maximum(lower - row, row - upper)
+            if excess.max() > _RESIDUAL_TOLERANCE:
+                slack = _RESIDUAL_TOLERANCE * (1.0 + np.minimum(np.abs(lower), np.abs(upper)))
+                if np.any(excess > slack):
+                    return QpSolution(solution.x, False, "bounds violated", solution.iterations)
         return solution
 
     def _clipped(self, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

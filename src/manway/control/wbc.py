@@ -444,7 +444,9 @@ class WholeBodyQP:
             )
             return self._fallback(q, mask, f"invalid input: {name} {_what(value)}")
         for name, config in (("state.q", q), ("q_d", arrays[2])):
-            norm = float(np.linalg.norm(config[3:7]))
+            # On floats: np.linalg.norm costs more than the sum of four squares.
+            x, y, z, w = config[3:7].tolist()
+            norm = math.sqrt(x * x + y * y + z * z + w * w)
             # Pinocchio reads the free flyer's quaternion as a rotation only when it is unit.
             if abs(norm - 1.0) > _QUATERNION_TOLERANCE:
                 reason = f"invalid input: {name}'s base quaternion has norm {norm:.6g}, not 1"

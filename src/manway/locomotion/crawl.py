@@ -152,6 +152,8 @@ class CrawlConfig:
 
 
 _GRAVITY = 9.81
+#: manway.polygon's collinearity threshold: twice the area over the longest edge squared.
+_DEGENERATE_AREA = 1e-12
 
 
 def _closest_on_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -160,20 +162,100 @@ def _closest_on_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarr
     return a + s * d
 
 
+_Point = tuple[float, float]
+
+
+def _triangle_margin(px: float, py: float, tri: list[_Point]) -> float:
+    """:func:`manway.polygon.support_margin` of (px, py) in a non-degenerate triangle, on
+    floats: the crawl plans one or two per step, where numpy's overhead on three points costs
+    more than the arithmetic."""
+    (ax, ay), (bx, by), (cx, cy) = tri
+    sign = 1.0 if (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) > 0.0 else -1.0
+    margin = math.inf
+    for (x0, y0), (x1, y1) in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+        ex, ey = x1 - x0, y1 - y0
+        margin = min(margin, sign * (ex * (py - y0) - ey * (px - x0)) / math.hypot(ex, ey))
+    return margin
+
+
+def _degenerate(points: list[_Point]) -> bool:
+    """No area, by :mod:`manway.polygon`'s test (twice the area against the longest edge)."""
+    (ax, ay), (bx, by), (cx, cy) = points
+    longest = max(abs(bx - ax), abs(by - ay), abs(cx - bx), abs(cy - by), abs(ax - cx))
+    longest = max(longest, abs(ay - cy))
+    area2 = abs((bx - ax) * (cy - ay) - (by - ay) * (cx - ax))
+    return longest == 0.0 or area2 <= _DEGENERATE_AREA * longest * longest
+
+
 def _into_triangle(point: np.ndarray, triangle: np.ndarray, margin: float) -> np.ndarray:
     """The point nearest ``point`` that is at least ``margin`` inside every edge of ``triangle``
-    (the triangle shrunk about its incentre); the incentre if the triangle is too small."""
+    (the triangle shrunk about its incentre); the incentre if the triangle is too small.
+
+    Raises:
+        GeometryError: a triangle without area (from :func:`manway.polygon.support_margin`).
+    """
     tri = np.asarray(triangle, dtype=float)
-    lengths = np.array([np.linalg.norm(tri[(i + 1) % 3] - tri[(i + 2) % 3]) for i in range(3)])
-    incentre = lengths @ tri / lengths.sum()
-    inradius = support_margin(incentre, tri)
+    corners: list[_Point] = [(float(x), float(y)) for x, y in tri.tolist()]
+    if _degenerate(corners):
+        support_margin(point, tri)  # raises, naming the triangle
+    (ax, ay), (bx, by), (cx, cy) = corners
+    la = math.hypot(bx - cx, by - cy)
+    lb = math.hypot(cx - ax, cy - ay)
+    lc = math.hypot(ax - bx, ay - by)
+    total = la + lb + lc
+    ix, iy = (la * ax + lb * bx + lc * cx) / total, (la * ay + lb * by + lc * cy) / total
+    inradius = _triangle_margin(ix, iy, corners)
     if inradius <= margin:
-        return incentre
-    shrunk = incentre + (tri - incentre) * ((inradius - margin) / inradius)
-    if support_margin(point, shrunk) >= 0.0:
-        return np.asarray(point, dtype=float).copy()
-    candidates = [_closest_on_segment(point, shrunk[i], shrunk[(i + 1) % 3]) for i in range(3)]
-    return min(candidates, key=lambda c: float(np.linalg.norm(c - point)))
+        return np.array([ix, iy])
+    k = (inradius - margin) / inradius
+    shrunk = [(ix + (x - ix) * k, iy + (y - iy) * k) for x, y in corners]
+    px, py = np.asarray(point, dtype=float).tolist()
+    if _triangle_margin(px, py, shrunk) >= 0.0:
+        return np.array([px, py])
+    vertices = np.array(shrunk)
+    p = np.array([px, py])
+    candidates = [_closest_on_segment(p, vertices[i], vertices[(i + 1) % 3]) for i in range(3)]
+    return min(candidates, key=lambda c: float(np.linalg.norm(c - p)))
+
+
+def _ray_exit(point: np.ndarray, direction: np.ndarray, points: np.ndarray) -> float:
+    """:func:`manway.polygon.ray_exit` on floats for a few points (the four stance feet, once
+    per step): the hull by Andrew's monotone chain instead of Qhull, whose set-up costs more than
+    the whole computation here; a hull without area goes to ray_exit, which raises."""
+    px, py = np.asarray(point, dtype=float).tolist()
+    dx, dy = np.asarray(direction, dtype=float).tolist()
+    norm = math.hypot(dx, dy)
+    if norm < 1e-9:
+        return math.inf
+    ux, uy = dx / norm, dy / norm
+    pts = sorted(set(map(tuple, np.asarray(points, dtype=float).tolist())))
+
+    def chain(ordered: list) -> list:
+        out: list = []
+        for q in ordered:
+            while len(out) >= 2:
+                (ox, oy), (ax, ay) = out[-2], out[-1]
+                if (ax - ox) * (q[1] - oy) - (ay - oy) * (q[0] - ox) > 0.0:
+                    break
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    hull = chain(pts) + chain(pts[::-1])
+    if len(hull) < 3:
+        return ray_exit(point, direction, points)
+    exit_s = math.inf
+    for (x0, y0), (x1, y1) in zip(hull, hull[1:] + hull[:1], strict=True):
+        ex, ey = x1 - x0, y1 - y0
+        length = math.hypot(ex, ey)
+        nx, ny = ey / length, -ex / length  # outward, the hull counter-clockwise
+        inside = nx * (px - x0) + ny * (py - y0)
+        if inside > 0.0:
+            return 0.0
+        rate = nx * ux + ny * uy
+        if rate > 1e-12:
+            exit_s = min(exit_s, -inside / rate)
+    return exit_s
 
 
 class Crawl:
@@ -355,7 +437,7 @@ class Crawl:
             if self._swing is None:
                 self._swing = self._plan_swing(leg, self._step_start + self._shift_s, t, cmd)
                 self._swing_leg = i
-            positions[i], velocities[i], accelerations[i] = self._swing.evaluate(t)
+            positions[i], velocities[i], accelerations[i] = self._swing.evaluate_floats(t)
             if self._searching:
                 depth, vz = search_down(p.touchdown, t - self._swing.t_end)
                 positions[i, 2] -= depth
@@ -365,7 +447,7 @@ class Crawl:
         # The first step plans a shift, so there always is one by now.
         assert self._shift is not None
         x, v, a = self._shift.evaluate(t)
-        return GaitReference(
+        return GaitReference.owning(
             t=t,
             gait=self.name,
             phase=phase,
@@ -435,7 +517,7 @@ class Crawl:
                 self._nominal_xy = self._nominal_xy - lead * (excess / (excess + p.max_lead_m))
         x1 = np.array([*(com - offset), self._ground_z + cmd.height, yaw])
         distance = float(np.linalg.norm(x1[:2] - x0[:2]))
-        room = max(ray_exit(com, x1[:2] - x0[:2], self._stance[:, :2]) - p.zmp_margin_m, 0.005)
+        room = max(_ray_exit(com, x1[:2] - x0[:2], self._stance[:, :2]) - p.zmp_margin_m, 0.005)
         needed = math.sqrt(5.77 * distance * cmd.height / (_GRAVITY * room))
         self._shift_s = max(p.shift_duration_s - (t - t_step_start), needed, 1e-6)
         self._shift = Quintic(t, self._shift_s, x0, v0, a0, x1, np.zeros(4), np.zeros(4))

@@ -19,6 +19,7 @@ __all__ = [
     "ReplanFn",
     "TouchdownRecord",
     "apply_replan",
+    "predict_base",
     "predict_base_xy",
     "raibert_foothold",
     "rotation_2d",
@@ -51,11 +52,22 @@ def predict_base_xy(
                  = p_0 + \\tau\\,\\frac{\\sin\\theta}{\\theta}\\,R(\\psi_0 + \\theta)\\,v_b,
         \\quad \\theta = \\omega\\tau / 2.
     """
+    px, py = np.asarray(p_xy_world, dtype=float).tolist()
+    vx, vy = np.asarray(v_xy_body, dtype=float).tolist()
+    x, y, yaw_end = predict_base(px, py, yaw, vx, vy, yaw_rate, horizon_s)
+    return np.array([x, y]), yaw_end
+
+
+def predict_base(
+    x: float, y: float, yaw: float, vx: float, vy: float, yaw_rate: float, horizon_s: float
+) -> tuple[float, float, float]:
+    """:func:`predict_base_xy` on floats (the per-tick path): base (x, y) world (m) and yaw
+    (rad) after ``horizon_s`` of the body-frame velocity (vx, vy) (m/s) and yaw rate (rad/s)."""
     half = 0.5 * yaw_rate * horizon_s
     sinc = math.sin(half) / half if abs(half) > 1e-6 else 1.0 - half * half / 6.0
     scale = horizon_s * sinc
-    p = np.asarray(p_xy_world, dtype=float) + scale * (rotation_2d(yaw + half) @ v_xy_body)
-    return p, yaw + yaw_rate * horizon_s
+    c, s = math.cos(yaw + half), math.sin(yaw + half)
+    return x + scale * (c * vx - s * vy), y + scale * (s * vx + c * vy), yaw + yaw_rate * horizon_s
 
 
 @dataclass(frozen=True)
@@ -97,15 +109,20 @@ def raibert_foothold(
     velocity and v_cmd the desired one (horizontal, world). The offset p_td - p_hip is clipped to
     ``config.max_offset_m``.
     """
-    hip = np.asarray(hip_xy_world, dtype=float)
-    lever = hip - np.asarray(base_xy_world, dtype=float)
-    v = np.asarray(velocity_xy_world, dtype=float)
-    v_hip = v + yaw_rate_cmd * np.array([-lever[1], lever[0]])
-    offset = 0.5 * stance_duration_s * v_hip + config.gain_s * (v - velocity_cmd_xy_world)
-    norm = float(np.linalg.norm(offset))
+    # On floats: numpy's call overhead on 2-vectors costs more than the arithmetic.
+    hx, hy = np.asarray(hip_xy_world, dtype=float).tolist()
+    bx, by = np.asarray(base_xy_world, dtype=float).tolist()
+    vx, vy = np.asarray(velocity_xy_world, dtype=float).tolist()
+    cx, cy = np.asarray(velocity_cmd_xy_world, dtype=float).tolist()
+    lever_x, lever_y = hx - bx, hy - by
+    half = 0.5 * stance_duration_s
+    ox = half * (vx + yaw_rate_cmd * -lever_y) + config.gain_s * (vx - cx)
+    oy = half * (vy + yaw_rate_cmd * lever_x) + config.gain_s * (vy - cy)
+    norm = math.sqrt(ox * ox + oy * oy)
     if norm > config.max_offset_m:
-        offset *= config.max_offset_m / norm
-    return hip + offset
+        scale = config.max_offset_m / norm
+        ox, oy = ox * scale, oy * scale
+    return np.array([hx + ox, hy + oy])
 
 
 @dataclass(frozen=True)

@@ -161,10 +161,56 @@ class GaitReference:
         }
         object.__setattr__(self, "touchdown_world", touchdown)
 
+    @classmethod
+    def owning(
+        cls,
+        t: float,
+        gait: str,
+        phase: str,
+        base_position_world: np.ndarray,
+        base_yaw: float,
+        base_velocity_world: np.ndarray,
+        base_yaw_rate: float,
+        base_acceleration_world: np.ndarray,
+        base_yaw_acceleration: float,
+        in_contact: np.ndarray,
+        foot_position_world: np.ndarray,
+        foot_velocity_world: np.ndarray,
+        foot_acceleration_world: np.ndarray,
+        touchdown_world: dict[str, np.ndarray],
+    ) -> GaitReference:
+        """The gaits' own constructor, once per tick: the arrays are theirs alone, new this tick
+        and of the right shapes and dtypes (float; in_contact bool; touchdown_world's already
+        read-only), so they are made read-only in place instead of checked and copied."""
+        reference = object.__new__(cls)
+        arrays = (
+            ("base_position_world", base_position_world),
+            ("base_velocity_world", base_velocity_world),
+            ("base_acceleration_world", base_acceleration_world),
+            ("in_contact", in_contact),
+            ("foot_position_world", foot_position_world),
+            ("foot_velocity_world", foot_velocity_world),
+            ("foot_acceleration_world", foot_acceleration_world),
+        )
+        for name, array in arrays:
+            array.flags.writeable = False
+            object.__setattr__(reference, name, array)
+        for name, value in (
+            ("t", t),
+            ("gait", gait),
+            ("phase", phase),
+            ("base_yaw", float(base_yaw)),
+            ("base_yaw_rate", float(base_yaw_rate)),
+            ("base_yaw_acceleration", float(base_yaw_acceleration)),
+            ("touchdown_world", touchdown_world),
+        ):
+            object.__setattr__(reference, name, value)
+        return reference
+
     @property
     def all_in_contact(self) -> bool:
         """True if every foot is planned in contact (a safe instant to change gait)."""
-        return bool(np.all(self.in_contact))
+        return all(self.in_contact.tolist())
 
     @property
     def swing_feet(self) -> tuple[str, ...]:
@@ -244,7 +290,8 @@ def as_foot_positions(value: object) -> np.ndarray:
         CommandError: another shape or a non-finite entry.
     """
     feet = np.asarray(value, dtype=float)
-    if feet.shape != (4, 3) or not np.all(np.isfinite(feet)):
+    # On floats: numpy's reductions cost more than twelve tests.
+    if feet.shape != (4, 3) or not all(map(math.isfinite, feet.ravel().tolist())):
         raise CommandError(
             f"foot_positions_world must be a finite (4, 3) array (FEET order, m). Got {value!r}"
         )
@@ -275,6 +322,11 @@ def measured_base(state: RobotState) -> tuple[np.ndarray, float, np.ndarray, flo
     return np.array(state.q[0:3], dtype=float), yaw, velocity, yaw_rate
 
 
+#: The arm's joint targets while walking: held at rest in its standing pose.
+_ARM_Q = [float(x) for x in STANDING_ARM_Q]
+_ARM_V = [0.0] * len(_ARM_Q)
+
+
 def joint_targets(
     reference: GaitReference,
     robot: RobotModel,
@@ -302,21 +354,20 @@ def joint_targets(
     # numpy's call overhead costs more than the arithmetic.
     qd_d[0:3] = (c * bvx + s * bvy, -s * bvx + c * bvy, bvz)
     qd_d[5] = wz
-    joints = np.empty((2, len(robot.actuated_q_index)))
+    joint_q: list[float] = []
+    joint_v: list[float] = []
     feet_v = reference.foot_velocity_world.tolist()
     for i, (px, py, pz) in enumerate(reference.foot_position_world.tolist()):
         rx, ry = px - bx, py - by
         # v_foot - v_base - omega x r with omega = (0, 0, wz).
         vx = feet_v[i][0] - bvx + wz * ry
         vy = feet_v[i][1] - bvy - wz * rx
-        target = legs[FEET[i]].targets(
+        q1, q2, q3, v1, v2, v3 = legs[FEET[i]].targets(
             (c * rx + s * ry, -s * rx + c * ry, pz - bz),
             (c * vx + s * vy, -s * vx + c * vy, feet_v[i][2] - bvz),
         )
-        joints[0, 3 * i : 3 * i + 3] = target[:3]
-        joints[1, 3 * i : 3 * i + 3] = target[3:]
-    joints[0, 3 * len(FEET) :] = STANDING_ARM_Q
-    joints[1, 3 * len(FEET) :] = 0.0
-    q_d[robot.actuated_q_index] = joints[0]
-    qd_d[robot.actuated_v_index] = joints[1]
+        joint_q += (q1, q2, q3)
+        joint_v += (v1, v2, v3)
+    q_d[robot.actuated_q_slots] = joint_q + _ARM_Q
+    qd_d[robot.actuated_v_slots] = joint_v + _ARM_V
     return q_d, qd_d

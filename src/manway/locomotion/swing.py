@@ -5,6 +5,7 @@ Every curve returns position, velocity and acceleration analytically (world fram
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,6 +13,8 @@ import numpy as np
 from manway.validation import finite, finite_array, nonnegative, positive
 
 __all__ = ["Quintic", "SwingTrajectory", "min_jerk"]
+
+_Vec3 = tuple[float, float, float]
 
 
 def min_jerk(s: float) -> tuple[float, float, float]:
@@ -30,7 +33,17 @@ def min_jerk(s: float) -> tuple[float, float, float]:
 
 def _frozen_vector(key: str, value: object, size: int) -> np.ndarray:
     """A read-only copy of ``value``, checked to be ``size`` finite numbers."""
-    array = finite_array(key, value, (size,)).copy()
+    if (
+        isinstance(value, np.ndarray)
+        and value.shape == (size,)
+        and value.dtype == np.float64
+        and all(map(math.isfinite, value.tolist()))
+    ):
+        # The gaits' own vectors, every tick a curve is planned: the same checks as
+        # finite_array's without its numpy reductions, which cost more on a few floats.
+        array = value.copy()
+    else:
+        array = finite_array(key, value, (size,)).copy()
     array.setflags(write=False)
     return array
 
@@ -53,6 +66,8 @@ class SwingTrajectory:
     start_world: np.ndarray
     end_world: np.ndarray
     apex_height_m: float
+    # start_world and end_world as floats, derived in __post_init__.
+    _ends: tuple[_Vec3, _Vec3] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         finite("SwingTrajectory.t_start", self.t_start)
@@ -61,6 +76,8 @@ class SwingTrajectory:
         for name in ("start_world", "end_world"):
             vector = _frozen_vector(f"SwingTrajectory.{name}", getattr(self, name), 3)
             object.__setattr__(self, name, vector)
+        ends = (tuple(self.start_world.tolist()), tuple(self.end_world.tolist()))
+        object.__setattr__(self, "_ends", ends)
 
     @property
     def t_end(self) -> float:
@@ -75,23 +92,30 @@ class SwingTrajectory:
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Foot position (m), velocity (m/s), acceleration (m/s^2) at time t (s), clamped to the
         swing's interval."""
+        p, v, a = self.evaluate_floats(t)
+        return np.array(p), np.array(v), np.array(a)
+
+    def evaluate_floats(self, t: float) -> tuple[_Vec3, _Vec3, _Vec3]:
+        """:meth:`evaluate` as three (x, y, z) tuples of floats: the per-tick path, where numpy's
+        call overhead on 3-vectors costs more than the arithmetic."""
         T = self.duration_s
         s = min(1.0, max(0.0, (t - self.t_start) / T))
         b, db, ddb = min_jerk(s)
-        delta = self.end_world - self.start_world
-        p = self.start_world + b * delta
-        v = (db / T) * delta
-        a = (ddb / T**2) * delta
+        (x0, y0, z_start), (x1, y1, z_end) = self._ends
+        dx, dy = x1 - x0, y1 - y0
+        apex = max(z_start, z_end) + self.apex_height_m
         if s < 0.5:
-            z0, dz = self.start_world[2], self.apex_z - self.start_world[2]
+            z0, dz = z_start, apex - z_start
             bz, dbz, ddbz = min_jerk(2.0 * s)
         else:
-            z0, dz = self.apex_z, self.end_world[2] - self.apex_z
+            z0, dz = apex, z_end - apex
             bz, dbz, ddbz = min_jerk(2.0 * s - 1.0)
-        p[2] = z0 + bz * dz
-        v[2] = dbz * dz * 2.0 / T
-        a[2] = ddbz * dz * 4.0 / T**2
-        return p, v, a
+        kv, ka = db / T, ddb / T**2
+        return (
+            (x0 + b * dx, y0 + b * dy, z0 + bz * dz),
+            (kv * dx, kv * dy, dbz * dz * 2.0 / T),
+            (ka * dx, ka * dy, ddbz * dz * 4.0 / T**2),
+        )
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from manway.locomotion.footholds import (
     ReplanFn,
     TouchdownRecord,
     apply_replan,
+    predict_base,
     predict_base_xy,
     raibert_foothold,
     rotation_2d,
@@ -173,10 +174,12 @@ class Trot:
         self._t0 = self._t_prev = previous.t
         self._ground_z = float(np.mean(previous.foot_position_world[:, 2]))
         self._ground_z -= self.geometry.foot_radius_m
-        self._p_xy = previous.base_position_world[:2].copy()
+        self._px, self._py = previous.base_position_world[:2].tolist()
         self._yaw = previous.base_yaw
         self._height = float(previous.base_position_world[2]) - self._ground_z
-        self._v_body = rotation_2d(self._yaw).T @ previous.base_velocity_world[:2]
+        self._vbx, self._vby = (
+            rotation_2d(self._yaw).T @ previous.base_velocity_world[:2]
+        ).tolist()
         self._wz = previous.base_yaw_rate
         self._stance = previous.foot_position_world.copy()
         self._swing: dict[int, SwingTrajectory] = {}
@@ -225,19 +228,24 @@ class Trot:
 
         dh = _clip(cmd.height - self._height, p.max_height_rate_mps * dt)
         self._height += dh
-        dv = cmd.velocity_body - self._v_body
-        norm = float(np.linalg.norm(dv))
+        # The base on floats: numpy's call overhead on 2-vectors costs more than the math.
+        dvx, dvy = cmd.vx - self._vbx, cmd.vy - self._vby
+        norm = math.sqrt(dvx * dvx + dvy * dvy)
         if norm > p.max_acceleration_mps2 * dt:
-            dv *= p.max_acceleration_mps2 * dt / norm
-        self._v_body = self._v_body + dv
+            scale = p.max_acceleration_mps2 * dt / norm
+            dvx, dvy = dvx * scale, dvy * scale
+        self._vbx, self._vby = self._vbx + dvx, self._vby + dvy
         dwz = _clip(cmd.wz - self._wz, p.max_yaw_acceleration_radps2 * dt)
         self._wz += dwz
-        self._p_xy, self._yaw = predict_base_xy(self._p_xy, self._yaw, self._v_body, self._wz, dt)
+        self._px, self._py, self._yaw = predict_base(
+            self._px, self._py, self._yaw, self._vbx, self._vby, self._wz, dt
+        )
 
-        rot = rotation_2d(self._yaw)
-        v_xy = rot @ self._v_body
+        c, s = math.cos(self._yaw), math.sin(self._yaw)
+        vx, vy = c * self._vbx - s * self._vby, s * self._vbx + c * self._vby
         inv_dt = 1.0 / dt if dt > 0.0 else 0.0
-        a_xy = rot @ (dv * inv_dt) + self._wz * np.array([-v_xy[1], v_xy[0]])
+        ax = c * (dvx * inv_dt) - s * (dvy * inv_dt) - self._wz * vy
+        ay = s * (dvx * inv_dt) + c * (dvy * inv_dt) + self._wz * vx
 
         positions = self._stance.copy()
         velocities = np.zeros((4, 3))
@@ -265,7 +273,7 @@ class Trot:
                             self._t0 + cycle * period + liftoff,
                             t,
                             cmd,
-                            v_xy,
+                            np.array([vx, vy]),
                             # The measured world velocity (as measured_base's), at lift-off only.
                             (base_rotation(state.q) @ state.v[0:3])[:2],
                         )
@@ -288,7 +296,7 @@ class Trot:
                     if swing is None:  # landed before its curve ended
                         positions[i] = self._stance[i]
                     else:
-                        positions[i], velocities[i], accelerations[i] = swing.evaluate(t)
+                        positions[i], velocities[i], accelerations[i] = swing.evaluate_floats(t)
                         in_contact[i] = False
                         touchdown[foot] = swing.end_world
                 elif i in self._swing:
@@ -315,15 +323,15 @@ class Trot:
                         in_contact[i] = False
                         touchdown[foot] = swing.end_world
 
-        return GaitReference(
+        return GaitReference.owning(
             t=t,
             gait=self.name,
             phase=phase,
-            base_position_world=np.array([*self._p_xy, self._ground_z + self._height]),
+            base_position_world=np.array([self._px, self._py, self._ground_z + self._height]),
             base_yaw=self._yaw,
-            base_velocity_world=np.array([*v_xy, dh * inv_dt]),
+            base_velocity_world=np.array([vx, vy, dh * inv_dt]),
             base_yaw_rate=self._wz,
-            base_acceleration_world=np.array([*a_xy, 0.0]),
+            base_acceleration_world=np.array([ax, ay, 0.0]),
             base_yaw_acceleration=dwz * inv_dt,
             in_contact=in_contact,
             foot_position_world=positions,
@@ -351,7 +359,7 @@ class Trot:
         p = self.config
         t_touchdown = t_liftoff + p.swing_duration_s
         base_td, yaw_td = predict_base_xy(
-            self._p_xy, self._yaw, cmd.velocity_body, cmd.wz, t_touchdown - t
+            np.array([self._px, self._py]), self._yaw, cmd.velocity_body, cmd.wz, t_touchdown - t
         )
         hip_td = base_td + rotation_2d(yaw_td) @ self._neutral[foot]
         planned = raibert_foothold(

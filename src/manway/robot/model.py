@@ -71,6 +71,18 @@ class RobotModel:
         q_upper = np.array([mj.joint(n).range[1] for n in ACTUATED_JOINTS])
         return _Limits(q_lower=q_lower, q_upper=q_upper, velocity=velocity, effort=effort)
 
+    @cached_property
+    def actuated_q_slots(self) -> slice | np.ndarray:
+        """``actuated_q_index`` as a slice when it is one increasing run (the A1's joints follow
+        the free flyer in order), else the index array itself: indexing by a slice costs less
+        and takes a view, per tick."""
+        return _as_slice(self.actuated_q_index)
+
+    @cached_property
+    def actuated_v_slots(self) -> slice | np.ndarray:
+        """``actuated_v_index`` as a slice when it is one increasing run, else the array."""
+        return _as_slice(self.actuated_v_index)
+
     @property
     def nq(self) -> int:
         """Size of q (Pinocchio: the base quaternion counts 4)."""
@@ -118,3 +130,11 @@ class RobotModel:
         return pin.getFrameJacobian(
             self.model, self.data, frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         )
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as the equivalent slice if it is a run of consecutive increasing integers."""
+    start = int(index[0])
+    if np.array_equal(index, np.arange(start, start + len(index))):
+        return slice(start, start + len(index))
+    return index
