@@ -1,14 +1,20 @@
-"""Real-time budget of the control tick per QP backend, on recorded closed-loop trajectories.
+"""Real-time budget of the control tick per QP backend, on recorded closed-loop trajectories,
+and the closed loop's real-time factor.
 
-Each trajectory runs once in MuJoCo (plant at 8 kHz, control at 1 kHz) with ``--record-solver``;
-the run records every observation and every QP the whole-body controller solved (P, g, K,
-bounds). Then, per backend, on that SAME sequence:
+Each trajectory runs once in MuJoCo (plant at 8 kHz, control at 1 kHz) through
+:func:`manway.sim.loop.simulate` with ``--record-solver``; the run records every observation and
+every QP the whole-body controller solved (P, g, K, bounds). The trajectories: trot, crawl, a
+gait switch, the approach (experiments/approach.toml: the mission's CBF-filtered reference
+governor and the reachable re-planner driving the trot towards the manway, the crawl at it) and
+the shipped transition plans down and up, tracked by :class:`PlanTracker`. The walking policies
+act on the observation's contacts. Then, per backend, on that SAME sequence:
 
 - QP alone: a backend set up from the recording solves the recorded problems in order, so warm
   starts see the loop's tick-to-tick changes;
-- tick: a fresh controller (:class:`Controller` for the gaits, :class:`PlanTracker` for the
-  transitions) with that backend is fed the recorded observations in order: gait or plan,
-  leg IK, the QP's assembly and solve, the impedance step.
+- tick: a fresh policy (:class:`Controller` for the gaits, the approach's whole
+  :class:`WalkingPolicy` with its mission, :class:`PlanTracker` for the transitions) with that
+  backend is fed the recorded observations in order: mission and governor (the approach), gait
+  or plan, leg IK, the QP's assembly and solve, the impedance step.
 
 Wall clock (``perf_counter``) and thread CPU (``thread_time``) per call: p50, p99, max and the
 count over 1 ms. Each figure is the best of ``--passes`` passes (lowest wall p99), the passes
@@ -20,7 +26,16 @@ tail, and the CPU time shows it. Floors measured in the same run, on the same st
 - cold QP: the recorded problems solved by the fastest backend from nothing (set-up + solve);
 - MuJoCo: the plant's 8 physics steps per tick, as wall time per simulated second.
 
-    python benchmarks/realtime.py [--seconds 4] [--passes 3] [--only trot,crawl,switch,down,up]
+Closed loop, per trajectory: a fresh plant and policy (the default backend, no recording, video
+off) through :func:`simulate`, timed whole: the real-time factor (simulated over wall time, and
+over the process's CPU time), the share of the plant, of the policy and of the rest (sensing),
+the MuJoCo floor of the same run (its plant steps, and a plant stepped idle with zero torque for
+as long), and Python's garbage collections during the loop (count and longest, per generation).
+The process is single-threaded (BLAS threads 1: ``OPENBLAS_NUM_THREADS=1``), so it runs on one
+core.
+
+    python benchmarks/realtime.py [--seconds 4] [--passes 3]
+        [--only trot,crawl,switch,approach,down,up] [--approach-seconds 8]
 """
 
 from __future__ import annotations
@@ -28,27 +43,34 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import gc
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Protocol
+from pathlib import Path
+from typing import Any, Protocol
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 
 import manway.control.wbc as wbc_module
 from manway.control import SOLVERS
 from manway.control.qp import QpBackend, QpSolution, make_backend
-from manway.controller import Controller, ControllerConfig
+from manway.controller import Controller, ControllerConfig, WalkingPolicy
+from manway.experiments import load_experiment
+from manway.experiments.approach import ApproachMission, approach_column
 from manway.experiments.transition import column_for
 from manway.experiments.walk import open_column
-from manway.locomotion import Command
+from manway.locomotion import Command, a1_legs
 from manway.robot import STANDING_HEIGHT_M, RobotModel
+from manway.safety import ReachableReplanner
+from manway.sim.loop import LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.sensing import IdealSensing
 from manway.transition import load_default_plan
 from manway.transition.tracking import PlanTracker, TrackingConfig
-from manway.types import Observation
+from manway.types import MotorCommand, Observation, RobotState
 
 #: Targets: the QP alone at p99, the controller tick at p99 and at its maximum (ms).
 QP_P99_MS = 0.25
@@ -57,12 +79,17 @@ TICK_MAX_MS = 1.0
 #: Every how many recorded problems the cold-start floor is timed (it sets a solver up each).
 COLD_EVERY = 10
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: The solver the closed-loop real-time factor is measured with: the default.
+DEFAULT_SOLVER = ControllerConfig().wbc.solver
+APPROACH_TOML = Path(__file__).resolve().parents[1] / "experiments" / "approach.toml"
 
 
 class Policy(Protocol):
-    """A controller fed observations: the walking controller or the plan tracker."""
+    """A controller fed observations: the walking controller, the approach's walking policy or
+    the plan tracker."""
 
     done: bool
+    planned_contact: np.ndarray | None
 
     def step(self, observation: Observation) -> tuple[object, object]: ...
 
@@ -74,7 +101,8 @@ class Recording:
 
     setup: make_backend's arguments after the name (P, g, K, lower, upper, n_eq, pattern,
     settings); problems: per tick, g, the values of K inside ``pattern``, lower, upper;
-    plant_s: wall time of each tick's plant step (8 physics steps), s.
+    plant_s: wall time of each tick's plant step (8 physics steps), s; plant: a factory of the
+    trajectory's plant at its start, for the closed-loop runs.
     """
 
     name: str
@@ -83,6 +111,8 @@ class Recording:
     problems: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
     plant_s: np.ndarray
     policy: Callable[[str], Policy]
+    plant: Callable[[], MuJoCoPlant]
+    ticks: int
 
     def problem(self, k: int, K: np.ndarray) -> tuple[np.ndarray, ...]:
         """Tick k's (g, K, lower, upper), K written into the buffer ``K``."""
@@ -131,7 +161,8 @@ def _recording(setup: list, problems: list) -> Iterator[None]:
 
 
 class _Walker:
-    """The walking controller on a fixed command, h_gait a function of time."""
+    """The walking controller on a fixed command, h_gait a function of time, acting on the
+    observed contacts."""
 
     done = False
 
@@ -139,10 +170,32 @@ class _Walker:
         self, controller: Controller, command: Command, h_gait: Callable[[float], float]
     ) -> None:
         self.controller, self.command, self.h_gait = controller, command, h_gait
+        self.planned_contact = np.array([True] * 4 + [False])
 
     def step(self, observation: Observation) -> tuple[object, object]:
         state = observation.state
-        return self.controller.step(state, self.command, self.h_gait(state.t))
+        motor, info = self.controller.step(
+            state, self.command, self.h_gait(state.t), observation.contact
+        )
+        self.planned_contact[:4] = info.reference.in_contact
+        return motor, info
+
+
+class _Approacher:
+    """The approach's walking policy (mission, governor, re-planner, controller) as a
+    :class:`Policy`: it never reports done (the tick budget ends the run)."""
+
+    done = False
+
+    def __init__(self, policy: WalkingPolicy) -> None:
+        self.policy = policy
+
+    @property
+    def planned_contact(self) -> np.ndarray | None:
+        return getattr(self.policy, "planned_contact", None)
+
+    def step(self, observation: Observation) -> tuple[object, object]:
+        return self.policy.step(observation)
 
 
 def _with_solver(config, solver: str):
@@ -157,34 +210,154 @@ def _walking(robot: RobotModel, command: Command, h_gait: Callable[[float], floa
     )
 
 
+def _approaching(robot: RobotModel, config: Any):
+    """A policy factory: backend name -> a fresh approach policy, built as the experiment builds
+    it (manway.experiments.approach_run.simulate_approach)."""
+
+    def make(solver: str) -> _Approacher:
+        cfg = dataclasses.replace(config, controller=_with_solver(config.controller, solver))
+        mission = ApproachMission(cfg, dt_s=1e-3)
+        replanner = (
+            ReachableReplanner(mission.manway, a1_legs(), cfg.replanner)
+            if cfg.safety.replanning
+            else None
+        )
+        policy = WalkingPolicy(
+            Controller(robot, cfg.controller),
+            mission,
+            mission.h_gait.h,
+            replanner=replanner,
+            height_m=cfg.gait.height_m,
+        )
+        return _Approacher(policy)
+
+    return make
+
+
 def _tracking(robot: RobotModel, plan):
     """A policy factory: backend name -> a fresh plan tracker."""
     return lambda solver: PlanTracker(robot, plan, _with_solver(TrackingConfig(), solver))
 
 
+class _Observed:
+    """The loop's policy slot: keeps every observation on its way to ``policy``."""
+
+    def __init__(self, policy: Policy, observations: list[Observation] | None) -> None:
+        self.policy, self.observations = policy, observations
+
+    @property
+    def planned_contact(self) -> np.ndarray | None:
+        return getattr(self.policy, "planned_contact", None)
+
+    def step(self, observation: Observation) -> tuple[MotorCommand, object]:
+        if self.observations is not None:
+            self.observations.append(observation)
+        motor, info = self.policy.step(observation)
+        assert isinstance(motor, MotorCommand)
+        return motor, info
+
+
+class _UntilDone:
+    """A loop hook that ends the run once the policy is done (the plan tracker's last sample)."""
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+
+    def before_step(
+        self, tick: int, observation: Observation, info: object, plant: MuJoCoPlant
+    ) -> None:
+        return None
+
+    def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
+        return Stop("done", "plan tracked") if self.policy.done else None
+
+
+@contextlib.contextmanager
+def _timed_plant(plant: MuJoCoPlant, out: list[float]) -> Iterator[None]:
+    """Every ``plant.step`` inside appends its wall time (s) to ``out``."""
+    step = plant.step
+
+    def timed(command: MotorCommand) -> RobotState:
+        start = time.perf_counter()
+        state = step(command)
+        out.append(time.perf_counter() - start)
+        return state
+
+    plant.step = timed  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        del plant.step
+
+
+@contextlib.contextmanager
+def _collections(out: list[tuple[int, float]]) -> Iterator[None]:
+    """Every garbage collection inside appends (generation, duration s) to ``out``."""
+    started: list[float] = []
+
+    def callback(phase: str, info: dict) -> None:
+        if phase == "start":
+            started.append(time.perf_counter())
+        elif started:
+            out.append((int(info["generation"]), time.perf_counter() - started.pop()))
+
+    gc.callbacks.append(callback)
+    try:
+        yield
+    finally:
+        gc.callbacks.remove(callback)
+
+
+def _run(
+    plant: MuJoCoPlant, policy: Policy, ticks: int, observations: list | None
+) -> tuple[LoopResult, list[float], list[tuple[int, float]], float]:
+    """The loop as every experiment runs it (ideal sensing, no video): its result, the plant
+    steps' wall times, the collections, and the process CPU time of the whole loop (s)."""
+    plant_s: list[float] = []
+    collections: list[tuple[int, float]] = []
+    with _timed_plant(plant, plant_s), _collections(collections):
+        cpu = time.process_time()
+        loop = simulate(
+            plant,
+            _Observed(policy, observations),
+            IdealSensing(plant),
+            ticks,
+            (_UntilDone(policy),),
+        )
+        cpu = time.process_time() - cpu
+    return loop, plant_s, collections, cpu
+
+
 def record(
-    name: str, plant: MuJoCoPlant, policy: Callable[[str], Policy], ticks: int, solver: str
+    name: str,
+    make_plant: Callable[[], MuJoCoPlant],
+    policy: Callable[[str], Policy],
+    ticks: int,
+    solver: str,
 ) -> Recording:
-    """Run ``policy(solver)`` in ``plant`` for ``ticks`` or until it is done, recording."""
+    """Run ``policy(solver)`` in a new plant for ``ticks`` or until it is done, recording."""
     setup: list = []
     problems: list = []
     with _recording(setup, problems):
         controller = policy(solver)
-    sensing = IdealSensing(plant)
-    observations, plant_s = [], []
-    for _ in range(ticks):
-        observation = sensing.observe(plant)
-        observations.append(observation)
-        motor, _ = controller.step(observation)
-        start = time.perf_counter()
-        plant.step(motor)
-        plant_s.append(time.perf_counter() - start)
-        if controller.done:
-            break
-    return Recording(name, observations, setup[0], problems, np.array(plant_s), policy)
+    observations: list[Observation] = []
+    _, plant_s, _, _ = _run(make_plant(), controller, ticks, observations)
+    # The loop observes once more after its last step; the policy never saw that observation.
+    observations = observations[: len(problems)]
+    return Recording(
+        name, observations, setup[0], problems, np.array(plant_s), policy, make_plant, ticks
+    )
 
 
-def trajectories(robot: RobotModel, seconds: float, solver: str, only: set[str]):
+def _walk_plant() -> MuJoCoPlant:
+    plant = MuJoCoPlant(column=open_column())
+    plant.reset()
+    return plant
+
+
+def trajectories(
+    robot: RobotModel, seconds: float, approach_seconds: float, solver: str, only: set[str]
+) -> Iterator[tuple[str, Recording]]:
     """The recorded runs, one at a time (each holds its problems in memory)."""
     ticks = int(round(seconds * 1000))
     height = STANDING_HEIGHT_M
@@ -199,19 +372,40 @@ def trajectories(robot: RobotModel, seconds: float, solver: str, only: set[str])
     }
     for name, (command, h_gait, label) in walks.items():
         if name in only:
-            plant = MuJoCoPlant(column=open_column())
-            plant.reset()
             policy = _walking(robot, command, h_gait)
-            yield label, record(name, plant, policy, ticks, solver)
+            yield label, record(name, _walk_plant, policy, ticks, solver)
+    if "approach" in only:
+        config = load_experiment(APPROACH_TOML)
+
+        def approach_plant() -> MuJoCoPlant:
+            plant = MuJoCoPlant(column=approach_column(config))
+            plant.reset()
+            return plant
+
+        label = f"approach ({approach_seconds:g} s of experiments/approach.toml)"
+        yield (
+            label,
+            record(
+                "approach",
+                approach_plant,
+                _approaching(robot, config),
+                int(round(approach_seconds * 1000)),
+                solver,
+            ),
+        )
     for direction in ("down", "up"):
         if direction in only:
             plan = load_default_plan(direction)
-            plant = MuJoCoPlant(column=column_for(plan))
-            plant.reset(q=plan.q[0])
+
+            def transition_plant(plan=plan) -> MuJoCoPlant:
+                plant = MuJoCoPlant(column=column_for(plan))
+                plant.reset(q=plan.q[0])
+                return plant
+
             policy = _tracking(robot, plan)
             label = f"transition {direction} ({plan.duration_s:.1f} s plan)"
             # Up to 2 s more than the plan for the clock's waits at touch-downs.
-            yield label, record(direction, plant, policy, plan.t.size + 2000, solver)
+            yield label, record(direction, transition_plant, policy, plan.t.size + 2000, solver)
 
 
 # --------------------------------------------------------------------------------- time
@@ -236,17 +430,26 @@ def _time_qp(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray, int]:
 def _time_ticks(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray, int]:
     """Wall and CPU time (s) of each tick of a fresh controller fed the recorded observations,
     and how many of its QPs fell back."""
+    return _time_ticks_and_controller(rec, solver)[:3]
+
+
+def _time_ticks_and_controller(
+    rec: Recording, solver: str
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """:func:`_time_ticks`, and the wall time (s) of the :class:`Controller` step inside each
+    tick as its TickInfo gives it (NaN for the plan tracker)."""
     controller = rec.policy(solver)
     n = len(rec.observations)
-    wall, cpu = np.empty(n), np.empty(n)
+    wall, cpu, inner = np.empty(n), np.empty(n), np.full(n, np.nan)
     failed = 0
     for k, observation in enumerate(rec.observations):
         w0, c0 = time.perf_counter(), time.thread_time()
         _, info = controller.step(observation)
         cpu[k] = time.thread_time() - c0
         wall[k] = time.perf_counter() - w0
-        failed += not info.wbc.ok
-    return wall, cpu, failed
+        failed += not info.wbc.ok  # type: ignore[attr-defined]
+        inner[k] = getattr(info, "tick_s", np.nan)
+    return wall, cpu, failed, inner
 
 
 def _best(runs: list[tuple[np.ndarray, np.ndarray, int]]) -> tuple[np.ndarray, np.ndarray, int]:
@@ -286,6 +489,76 @@ def _cold_floor(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(wall), np.array(cpu)
 
 
+@dataclass(frozen=True)
+class ClosedLoop:
+    """One closed-loop run, s: simulated, wall, process CPU; the plant's steps, the policy's
+    steps (the loop's own timing), MuJoCo's physics alone on a plant at rest for as many ticks;
+    the collections (generation, duration s) and the policy's per-tick wall times."""
+
+    simulated_s: float
+    wall_s: float
+    cpu_s: float
+    plant_s: float
+    policy_s: float
+    idle_plant_s: float
+    collections: list[tuple[int, float]]
+    ticks_s: np.ndarray
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.simulated_s / self.wall_s
+
+    @property
+    def cpu_real_time_factor(self) -> float:
+        return self.simulated_s / self.cpu_s
+
+
+def closed_loop(rec: Recording) -> ClosedLoop:
+    """A fresh plant and policy (the default backend) through :func:`simulate`, timed whole,
+    and the idle-plant floor right after it."""
+    plant = rec.plant()
+    loop, plant_s, collections, cpu = _run(plant, rec.policy(DEFAULT_SOLVER), rec.ticks, None)
+    # MuJoCo alone: the physics steps of a plant at rest, without the plant's own Python.
+    idle = rec.plant()
+    start = time.perf_counter()
+    for _ in range(loop.ticks):
+        mujoco.mj_step(idle.model, idle.data, nstep=idle.config.substeps)
+    idle_s = time.perf_counter() - start
+    return ClosedLoop(
+        simulated_s=loop.ticks * plant.config.control_dt_s,
+        wall_s=loop.wall_s,
+        cpu_s=cpu,
+        plant_s=float(np.sum(plant_s)),
+        policy_s=float(np.sum(loop.policy_s)),
+        idle_plant_s=idle_s,
+        collections=collections,
+        ticks_s=loop.policy_s,
+    )
+
+
+def _closed_loop_lines(run: ClosedLoop) -> list[str]:
+    per = 1.0 / run.simulated_s
+    rest = run.wall_s - run.plant_s - run.policy_s
+    p50, p99, peak, over = _stats(run.ticks_s)
+    by_generation = []
+    for generation in (0, 1, 2):
+        times = [d for g, d in run.collections if g == generation]
+        longest = f", longest {max(times) * 1e3:.2f} ms" if times else ""
+        by_generation.append(f"gen {generation}: {len(times)}{longest}")
+    return [
+        f"closed loop ({DEFAULT_SOLVER}, ideal sensing, video off): {run.simulated_s:.1f} s "
+        f"simulated in {run.wall_s:.2f} s wall = {run.real_time_factor:.2f}x real time "
+        f"({run.cpu_real_time_factor:.2f}x on the process's CPU time)",
+        f"  per simulated s: plant {run.plant_s * per:.3f} s (of it MuJoCo's physics alone, at "
+        f"rest: {run.idle_plant_s * per:.3f} s), policy {run.policy_s * per:.3f} s, sensing and "
+        f"loop {rest * per:.3f} s; the plant alone would allow "
+        f"{run.simulated_s / run.plant_s:.1f}x, MuJoCo alone "
+        f"{run.simulated_s / run.idle_plant_s:.1f}x",
+        f"  policy step in the loop, wall ms: p50 {p50:.3f}, p99 {p99:.3f}, max {peak:.3f}, "
+        f"{over} over 1 ms; garbage collections {'; '.join(by_generation)}",
+    ]
+
+
 # -------------------------------------------------------------------------------- print
 def _stats(times_s: np.ndarray) -> tuple[float, float, float, int]:
     """p50, p99, max (ms) and the count over 1 ms."""
@@ -312,8 +585,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="walking runs, s")
     parser.add_argument("--passes", type=int, default=3)
-    parser.add_argument("--only", default="trot,crawl,switch,down,up")
-    parser.add_argument("--record-solver", default="osqp", choices=sorted(SOLVERS))
+    parser.add_argument("--only", default="trot,crawl,switch,approach,down,up")
+    parser.add_argument("--approach-seconds", type=float, default=8.0, help="approach run, s")
+    parser.add_argument("--record-solver", default=DEFAULT_SOLVER, choices=sorted(SOLVERS))
     parser.add_argument("--solvers", default=",".join(sorted(SOLVERS)))
     args = parser.parse_args()
     solvers = args.solvers.split(",")
@@ -326,7 +600,9 @@ def main() -> None:
         f"{'max':>7s}{'>1ms':>6s} |{'fail':>5s} |{'floors':>7s}"
     )
     only = set(args.only.split(","))
-    for label, rec in trajectories(robot, args.seconds, args.record_solver, only):
+    loops: dict[str, ClosedLoop] = {}
+    records = trajectories(robot, args.seconds, args.approach_seconds, args.record_solver, only)
+    for label, rec in records:
         qp_runs: dict[str, list] = {s: [] for s in solvers}
         tick_runs: dict[str, list] = {s: [] for s in solvers}
         for _ in range(args.passes):
@@ -352,6 +628,17 @@ def main() -> None:
         for solver in solvers:
             print(_row(f"tick {solver}", ticks[solver], pin_cpu[0]))
         print("floors: cpu p99 over the cold QP's cpu p50 (QP rows), over Pinocchio's (ticks)")
+        if rec.name == "approach" and DEFAULT_SOLVER in solvers:
+            inner = _time_ticks_and_controller(rec, DEFAULT_SOLVER)[3]
+            p50, p99, peak, over = _stats(inner)
+            print(
+                f"  of the approach's tick ({DEFAULT_SOLVER}), Controller.step alone, wall ms: "
+                f"p50 {p50:.3f}, p99 {p99:.3f}, max {peak:.3f}, {over} over 1 ms (the rest: "
+                "the mission, its governor and CBF filter, the re-planner's context)"
+            )
+        loops[rec.name] = closed_loop(rec)
+        for line in _closed_loop_lines(loops[rec.name]):
+            print(line)
         for solver in solvers:
             worst[solver].append(
                 [
@@ -374,6 +661,22 @@ def main() -> None:
         print(
             f"{'':12s}QP p99 {_verdict(w[0], w[2], QP_P99_MS)}; tick p99 "
             f"{_verdict(w[4], w[6], TICK_P99_MS)}; tick max {_verdict(w[5], w[7], TICK_MAX_MS)}"
+        )
+    print(
+        f"\nclosed loop, {DEFAULT_SOLVER}: real-time factor (wall / process CPU), target >= 3x "
+        "for the trot and the crawl"
+    )
+    for name, run in loops.items():
+        verdict = ""
+        if name in ("trot", "crawl"):
+            verdict = "met" if run.real_time_factor >= 3.0 else "MISSED"
+            verdict = f"  wall {verdict}, cpu " + (
+                "met" if run.cpu_real_time_factor >= 3.0 else "MISSED"
+            )
+        print(
+            f"{name:12s}{run.real_time_factor:6.2f}x /{run.cpu_real_time_factor:6.2f}x  "
+            f"(plant alone {run.simulated_s / run.plant_s:.1f}x, MuJoCo alone "
+            f"{run.simulated_s / run.idle_plant_s:.1f}x){verdict}"
         )
 
 

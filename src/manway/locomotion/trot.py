@@ -256,6 +256,7 @@ class Trot:
         period = p.period_s
         cycle = math.floor((t - self._t0) / period)
         u = (t - self._t0) - cycle * period
+        measured_xy: np.ndarray | None = None
         liftoffs = [j * 0.5 * period + p.double_support_s for j in range(len(TROT_PAIRS))]
         pairs_swinging = [lo <= u < lo + p.swing_duration_s for lo in liftoffs]
         for j, pair in enumerate(TROT_PAIRS):
@@ -268,14 +269,17 @@ class Trot:
                     swing_id = 2 * cycle + j
                     if self._swing_id[i] != swing_id:
                         self._swing_id[i] = swing_id
+                        if measured_xy is None:
+                            # The measured world velocity (as measured_base's), at lift-off only
+                            # and once for the pair.
+                            measured_xy = (base_rotation(state.q) @ state.v[0:3])[:2]
                         self._swing[i] = self._plan_swing(
                             foot,
                             self._t0 + cycle * period + liftoff,
                             t,
                             cmd,
                             np.array([vx, vy]),
-                            # The measured world velocity (as measured_base's), at lift-off only.
-                            (base_rotation(state.q) @ state.v[0:3])[:2],
+                            measured_xy,
                         )
                     swing = self._swing.get(i)
                     if (
