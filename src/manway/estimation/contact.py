@@ -28,7 +28,10 @@ class ContactConfig:
 
     foot_force_mid_n, foot_force_width_n: the footForce cue, N.
     grf_mid_n, grf_width_n: the torque-based vertical ground reaction cue, N.
-    roller_force_mid_n, roller_force_width_n: the roller's force (from the arm's torques), N.
+    roller_force_mid_n, roller_force_width_n: the roller's force (from the arm's torques,
+        low-passed), N. The arm has no force sensor: its torque residual carries the swinging
+        arm's dynamics, up to 14 N in a trot, which the low-pass cuts to below 5 N.
+    roller_filter_s: time constant of that low-pass, s.
     prior_confidence: the schedule's prior far from a planned switch (0.5..1).
     prior_time_constant_s: how fast the prior leaves 0.5 after a planned switch, s.
     on_probability, off_probability: the hysteresis: a point is detected once its probability
@@ -39,8 +42,9 @@ class ContactConfig:
     foot_force_width_n: float = 2.0
     grf_mid_n: float = 10.0
     grf_width_n: float = 6.0
-    roller_force_mid_n: float = 10.0
-    roller_force_width_n: float = 3.0
+    roller_force_mid_n: float = 4.0
+    roller_force_width_n: float = 0.5
+    roller_filter_s: float = 0.02
     prior_confidence: float = 0.9
     prior_time_constant_s: float = 0.03
     on_probability: float = 0.7
@@ -54,6 +58,7 @@ class ContactConfig:
             "grf_width_n",
             "roller_force_mid_n",
             "roller_force_width_n",
+            "roller_filter_s",
             "prior_time_constant_s",
         ):
             object.__setattr__(self, name, positive(f"contact.{name}", getattr(self, name)))
@@ -102,6 +107,8 @@ class ContactDetector:
         self.contact = np.zeros(n, dtype=bool)
         self.probability = np.full(n, 0.5)
         self.force_n = np.zeros(n)
+        self._roller_lp_n = 0.0
+        self._last_t_s: float | None = None
         self._planned: np.ndarray | None = None
         self._switch_t_s = np.zeros(n)
 
@@ -152,6 +159,11 @@ class ContactDetector:
         rotation = finite_array("contact.rotation", rotation, (3, 3))
         prior = self.prior(planned, low.t_s)
         self.force_n = self.reaction_forces(low, rotation)
+        dt = 0.0 if self._last_t_s is None else max(0.0, low.t_s - self._last_t_s)
+        self._last_t_s = low.t_s
+        gain = min(1.0, dt / c.roller_filter_s)
+        self._roller_lp_n += gain * (self.force_n[-1] - self._roller_lp_n)
+        self.force_n[-1] = self._roller_lp_n
         logit = np.log(prior / (1.0 - prior))
         logit[: len(FEET)] += (low.foot_force_n - c.foot_force_mid_n) / c.foot_force_width_n
         logit[: len(FEET)] += (self.force_n[: len(FEET)] - c.grf_mid_n) / c.grf_width_n

@@ -48,19 +48,24 @@ class EstimatorConfig:
         linearly over touchdown_settle_s after it passes 1/2 (the impact's transient), s.
     initial_velocity_std_mps, initial_foot_std_m: the initial uncertainty (the start pose is
         known exactly), m/s and m.
+    ground_noise_m: a trusted stance foot's centre is one foot radius above the nearest of the
+        map's tray surfaces (:meth:`StateEstimator.set_ground`), within this (the trays'
+        flatness, the foot's compression), m. Without it nothing observes the height: the
+        legs' kinematics give it relative to the feet, whose heights random-walk.
     attitude: the attitude filter.
     """
 
-    accel_noise_mps2_per_rthz: float = 0.1
+    accel_noise_mps2_per_rthz: float = 0.06
     position_noise_m_per_rthz: float = 0.01
     stance_foot_noise_m_per_rthz: float = 5.0e-3
     swing_foot_noise_m_per_rthz: float = 1.0
     kinematics_noise_m: float = 2.0e-3
-    leg_velocity_noise_mps: float = 0.022
+    leg_velocity_noise_mps: float = 0.012
     swing_inflation: float = 1.0e4
     touchdown_settle_s: float = 0.02
     initial_velocity_std_mps: float = 0.05
     initial_foot_std_m: float = 0.01
+    ground_noise_m: float = 3.0e-3
     attitude: AttitudeConfig = field(default_factory=AttitudeConfig)
 
     def __post_init__(self) -> None:
@@ -75,6 +80,7 @@ class EstimatorConfig:
             "touchdown_settle_s",
             "initial_velocity_std_mps",
             "initial_foot_std_m",
+            "ground_noise_m",
         ):
             object.__setattr__(self, name, positive(f"estimator.{name}", getattr(self, name)))
 
@@ -151,6 +157,7 @@ class StateEstimator:
         self._swing_minus_stance_q = self._swing_q - c.stance_foot_noise_m_per_rthz**2
         self._u = np.zeros(3 + 3 * len(FEET))
         self._dt_s = math.nan
+        self._ground = np.zeros(0)
         self.reset(robot.standing_q)
 
     def reset(self, q: np.ndarray) -> None:
@@ -262,6 +269,16 @@ class StateEstimator:
             raise SolveError(f"the innovation covariance is not positive definite ({info})")
         x += (self._y - h @ x) @ gain_t
         p -= gain_t.T @ hp
+        if self._ground.size:
+            # Each trusted stance foot on its tray: scalar updates of its height (H = e_j).
+            ground_var = c.ground_noise_m**2
+            for i in np.flatnonzero(trust > 0.5):
+                j = 6 + 3 * i + 2
+                surface = self._ground[np.argmin(np.abs(self._ground - (x[j] - FOOT_RADIUS_M)))]
+                pj = p[:, j].copy()
+                gain = pj / (pj[j] + ground_var / trust[i])
+                x += gain * (surface + FOOT_RADIUS_M - x[j])
+                p -= np.outer(gain, pj)
         self.covariance = 0.5 * (p + p.T)
         self.x = x
 
@@ -290,6 +307,13 @@ class StateEstimator:
         self.x = self.x + gain @ (np.asarray(position_world_m, dtype=float) - self.x[0:3])
         p = p - gain @ p[0:3, :]
         self.covariance = 0.5 * (p + p.T)
+
+    def set_ground(self, heights_m: np.ndarray | tuple[float, ...]) -> None:
+        """The map's tray surfaces (world z, m) the feet stand on (empty: none known)."""
+        heights = np.asarray(heights_m, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(heights)):
+            raise ConfigError(f"estimator ground heights must be finite. Got {heights_m!r}")
+        self._ground = heights
 
     @property
     def yaw_rad(self) -> float:
