@@ -18,6 +18,7 @@ from manway.locomotion import (
     TrotConfig,
     search_down,
 )
+from manway.locomotion.touchdown import early_touchdown
 from manway.robot.names import FEET
 
 from .kinematic import (
@@ -244,3 +245,60 @@ def test_a_detection_high_in_the_air_or_early_in_the_swing_is_not_a_touchdown():
     height = refs[landed - 1].foot_position_world[i, 2] - RADIUS  # the foot measured then
     assert height <= TOUCHDOWN.early_max_height_m
     assert height > TOUCHDOWN.early_max_height_m - 0.01  # so it was the height gate that held
+
+
+def _rollout_undetected(locomotion: Locomotion, command: Command, duration_s: float):
+    """Flat ground, and a detector that never reports a contact: the feet track their
+    references but stop on the ground. Returns the references and the measured feet."""
+    state, feet = standing_state(), standing_feet()
+    refs, measured = [], []
+    blind = np.zeros(4, dtype=bool)
+    for k in range(int(round(duration_s / DT)) + 1):
+        feet[:, 2] = np.maximum(feet[:, 2], RADIUS)
+        ref = locomotion.step(k * DT, command, state, feet, 1.0, blind)
+        refs.append(ref)
+        measured.append(feet.copy())
+        state, feet = tracked_state(ref), ref.foot_position_world.copy()
+    return refs, np.array(measured)
+
+
+@pytest.mark.parametrize("gait", ["trot", "crawl"])
+def test_a_foot_stopped_by_the_ground_is_found_though_not_detected(gait):
+    """A foot resting lightly on the tray may not pass the force cues: the search finds it by
+    its kinematics (it stops going down while its reference goes on) within blocked_s, long
+    before the search's depth, and latches it on the ground."""
+    loco = _trot() if gait == "trot" else _crawl()
+    command = TROT if gait == "trot" else CRAWL
+    refs, _ = _rollout_undetected(loco, command, 1.5 if gait == "trot" else 3.0)
+    first = next(r for r in loco.touchdowns if r.t_touchdown < refs[-1].t - 0.1)
+    i = FEET.index(first.foot)
+    after = [r for r in refs if r.t >= first.t_touchdown]
+    landed = next(k for k, r in enumerate(after) if r.in_contact[i])
+    assert landed * DT <= TOUCHDOWN.blocked_s + 0.005
+    deepest = min(r.foot_position_world[i, 2] for r in after[: landed + 1])
+    assert deepest >= RADIUS - TOUCHDOWN.search_speed_mps * (TOUCHDOWN.blocked_s + 0.005)
+    assert after[landed].foot_position_world[i, 2] == pytest.approx(RADIUS)
+
+
+def test_the_crawl_does_not_search_for_ever():
+    """FR over a hole deeper than the search: after search_timeout_s it is put in stance as
+    on the schedule, and the crawl steps on with the other legs."""
+    loco = _crawl()
+    refs, _, _ = rollout_on_ground(loco, CRAWL, 4.0, _offset("FR", -0.10), dt=DT)
+    fr = _first_touchdown(loco, "FR")
+    i = FEET.index("FR")
+    give_up = fr.t_touchdown + TOUCHDOWN.search_timeout_s
+    in_stance = [r.in_contact[i] for r in refs if give_up + 0.01 <= r.t <= give_up + 0.05]
+    assert in_stance and all(in_stance)
+    later = {r.foot for r in loco.touchdowns if r.t_liftoff > give_up}
+    assert later - {"FR"}, "the crawl stopped stepping"
+
+
+def test_an_early_contact_short_of_the_target_is_not_a_touchdown():
+    swing = (0.0, 0.2)
+    target = np.array([0.30, 0.10, RADIUS])
+    near = target + np.array([0.01, -0.01, 0.01])
+    short = target + np.array([-TOUCHDOWN.early_max_offset_m - 0.01, 0.0, 0.0])
+    assert early_touchdown(TOUCHDOWN, 0.19, *swing, near, target)
+    assert not early_touchdown(TOUCHDOWN, 0.19, *swing, short, target)
+    assert not early_touchdown(TOUCHDOWN, 0.05, *swing, near, target)  # too soon in the swing

@@ -51,6 +51,7 @@ from manway.locomotion.leg_ik import LegGeometry
 from manway.locomotion.reference import Command, GaitReference, as_contact, as_foot_positions
 from manway.locomotion.swing import Quintic, SwingTrajectory
 from manway.locomotion.touchdown import (
+    GroundSearch,
     TouchdownConfig,
     early_stance,
     early_touchdown,
@@ -328,6 +329,7 @@ class Crawl:
         self._swing_leg = -1
         # The swing curve ended with no contact detected: the leg searches down for the ground.
         self._searching = False
+        self._search = GroundSearch(self.config.touchdown, len(FEET))
         self._last_planned.clear()
         self.standing = False
         self._started = True
@@ -382,6 +384,13 @@ class Crawl:
         elif (
             swing is not None
             and detected is not None
+            and self._searching
+            # A foot held at the search's depth has stopped because its reference did.
+            and search_down(p.touchdown, t - swing.t_end)[1] < 0.0
+            and self._search.blocked(self._swing_leg, t, feet_measured[self._swing_leg, 2])
+        ) or (
+            swing is not None
+            and detected is not None
             and detected[self._swing_leg]
             and (
                 self._searching
@@ -391,8 +400,8 @@ class Crawl:
                     t,
                     swing.t_start,
                     swing.duration_s,
-                    feet_measured[self._swing_leg, 2],
-                    swing.end_world[2],
+                    feet_measured[self._swing_leg],
+                    swing.end_world,
                 )
             )
         ):
@@ -407,8 +416,24 @@ class Crawl:
             self._step_start = t
             self._step += 1
             self._plan_step(t, cmd)
-        elif due and swing is not None and detected is not None and not detected[self._swing_leg]:
+        elif (
+            due
+            and swing is not None
+            and detected is not None
+            and not detected[self._swing_leg]
+            and t - swing.t_end < p.touchdown.search_timeout_s
+        ):
+            if not self._searching:
+                self._search.begin(self._swing_leg, t, feet_measured[self._swing_leg, 2])
             self._searching = True
+        elif self._searching and swing is not None:
+            # The search found no ground in time: stance as on the schedule, and step on.
+            self._stance[self._swing_leg, :2] = feet_measured[self._swing_leg, :2]
+            self._stance[self._swing_leg, 2] = self._ground_z + self.geometry.foot_radius_m
+            self._swing, self._searching = None, False
+            self._step_start = t
+            self._step += 1
+            self._plan_step(t, cmd)
         elif due:
             if self._swing is not None:
                 self._stance[self._swing_leg, :2] = feet_measured[self._swing_leg, :2]

@@ -50,6 +50,7 @@ from manway.locomotion.reference import (
 from manway.locomotion.swing import SwingTrajectory
 from manway.locomotion.touchdown import (
     TouchdownConfig,
+    GroundSearch,
     early_stance,
     early_touchdown,
     late_stance,
@@ -186,6 +187,7 @@ class Trot:
         self._swing_id: list[int | None] = [None] * len(FEET)
         # Feet whose swing curve ended with no contact detected, searching down for the ground.
         self._searching = [False] * len(FEET)
+        self._search = GroundSearch(self.config.touchdown, len(FEET))
         self._started = True
 
     def step(
@@ -291,8 +293,8 @@ class Trot:
                             t,
                             swing.t_start,
                             swing.duration_s,
-                            feet_measured[i, 2],
-                            swing.end_world[2],
+                            feet_measured[i],
+                            swing.end_world,
                         )
                     ):
                         self._land(i, early_stance(feet_measured[i], swing.end_world))
@@ -311,7 +313,11 @@ class Trot:
                         self._stance[i, :2] = feet_measured[i, :2]
                         self._stance[i, 2] = self._ground_z + self.geometry.foot_radius_m
                         positions[i] = self._stance[i]
-                    elif detected[i]:
+                    elif detected[i] or (
+                        self._searching[i]
+                        and vz < 0.0  # a foot held at the search's depth is not blocked
+                        and self._search.blocked(i, t, feet_measured[i, 2])
+                    ):
                         self._land(i, late_stance(p.touchdown, feet_measured[i], swing.end_world))
                         positions[i] = self._stance[i]
                     elif pairs_swinging[1 - j]:
@@ -320,6 +326,8 @@ class Trot:
                         self._land(i, np.array([*feet_measured[i, :2], swing.end_world[2] - depth]))
                         positions[i] = self._stance[i]
                     else:
+                        if not self._searching[i]:
+                            self._search.begin(i, t, feet_measured[i, 2])
                         self._searching[i] = True
                         positions[i] = swing.end_world
                         positions[i, 2] -= depth
