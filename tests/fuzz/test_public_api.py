@@ -147,7 +147,7 @@ def test_reachable_replanner_gives_a_finite_foothold(
     if record.status == "invalid_input":
         return
     assert _defined(safe) and safe.shape == (2,)
-    assert record.status == "stay" or not reachable_replanner.projection.contains(safe)
+    assert record.status == "stay" or not reachable_replanner.projection().contains(safe)
 
 
 @FUZZ

@@ -74,7 +74,7 @@ def test_unreachable_edges_give_the_nearest_reachable_free_grid_point(legs):
     # The grid's x offsets step by 2 cm from -16 cm: only the -16 cm column (x = 0.24) is
     # outside the keep-out (x < 0.2595); its point nearest the planned foothold is on y = 0.
     np.testing.assert_allclose(safe, [0.24, 0.0], atol=1e-12)
-    assert safe[0] < keepout_lo and not replanner.projection.contains(safe)
+    assert safe[0] < keepout_lo and not replanner.projection().contains(safe)
     assert replanner.reachable("FL", safe, ctx)
 
 
@@ -133,7 +133,7 @@ def test_every_returned_foothold_is_outside_the_keepout_and_reachable(legs):
             planned = manway.to_world(rng.uniform(-0.3, 0.3, 2) * [1.0, 1.2])
             safe, record = replanner(foot, planned, ctx)
             statuses[record.status] = statuses.get(record.status, 0) + 1
-            assert not replanner.projection.contains(safe)
+            assert not replanner.projection().contains(safe)
             if record.status == "outside":
                 np.testing.assert_array_equal(safe, planned)
             elif record.status != "stay":

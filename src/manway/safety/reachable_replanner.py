@@ -5,6 +5,12 @@ The order of :meth:`ReachableReplanner.__call__`: the nearer edge line, the othe
 the sub-region (both :class:`~manway.safety.footholds.FootholdReplanner`), the reachable free
 point of a grid around the leg's neutral point that is nearest the planned foothold, and last
 the foot's current place ("stay"), outside the keep-out because the foot stands there.
+
+Every answer also keeps the swing's descent off the hole: a foothold whose straight swing from
+where the foot stands passes over the manway (grown by the foot's radius) in its second half
+is replaced by the nearest grid point whose swing does not. The swing descends over its second
+half, so a foot coming down over the hole that lags its reference, or lands early, touches down
+on the hole's rim or in it; rising over a corner of it in the first half is harmless.
 """
 
 from __future__ import annotations
@@ -49,6 +55,12 @@ class ReachableReplannerConfig:
             foot's neutral point under the hip, forward/back and sideways (sideways less: the
             foot never crosses under the body, where it would strike the other legs), m.
         grid: (n_x, n_y) points of the fallback grid over that box.
+        path_samples: points along the second half of a swing's straight path (its descent)
+            that are checked against the hole.
+        uncertainty_sigmas: the keep-out grows by this many standard deviations of the base
+            position estimate (the call's ``position_std_m``; docs/estimation.md, "The margin
+            rule")...
+        max_uncertainty_margin_m: ...up to this, m.
     """
 
     eps: float = 0.25
@@ -58,8 +70,13 @@ class ReachableReplannerConfig:
     reach_x_m: float = 0.16
     reach_y_m: float = 0.10
     grid: tuple[int, int] = (17, 9)
+    path_samples: int = 16
+    uncertainty_sigmas: float = 3.0
+    max_uncertainty_margin_m: float = 0.05
 
     def __post_init__(self) -> None:
+        for name in ("uncertainty_sigmas", "max_uncertainty_margin_m"):
+            object.__setattr__(self, name, nonnegative(f"replanner.{name}", getattr(self, name)))
         for name in ("eps", "margin_m", "reach_x_m", "reach_y_m"):
             object.__setattr__(self, name, positive(f"replanner.{name}", getattr(self, name)))
         for name in ("clearance_m", "lookahead_s"):
@@ -68,6 +85,7 @@ class ReachableReplannerConfig:
             raise ConfigError(f"replanner.grid must be two integers (n_x, n_y). Got {self.grid!r}")
         grid = tuple(integer(f"replanner.grid[{i}]", n, minimum=2) for i, n in enumerate(self.grid))
         object.__setattr__(self, "grid", grid)
+        integer("replanner.path_samples", self.path_samples, minimum=2)
 
 
 def _array(key: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -89,6 +107,7 @@ class ReplanContext:
         velocity_world: the base velocity (vx, vy) the touchdown is predicted with, m/s.
         height_m: the body height the gaits walk at (base above the ground), m.
         foot_xy_world: (4, 2) where the feet stand now, in FEET order, m.
+        position_std_m: the base position estimate's largest standard deviation, m (0: exact).
     """
 
     t_s: float
@@ -97,6 +116,7 @@ class ReplanContext:
     velocity_world: np.ndarray
     height_m: float
     foot_xy_world: np.ndarray
+    position_std_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name, shape in (
@@ -107,9 +127,13 @@ class ReplanContext:
             object.__setattr__(
                 self, name, _array(f"replan_context.{name}", getattr(self, name), shape)
             )
-        for name in ("t_s", "yaw_rad"):
+        for name in ("t_s", "yaw_rad", "position_std_m"):
             value = float(_array(f"replan_context.{name}", getattr(self, name), ()))
             object.__setattr__(self, name, value)
+        if self.position_std_m < 0.0:
+            raise CommandError(
+                f"replan_context.position_std_m must be >= 0. Got {self.position_std_m!r}"
+            )
         height = float(_array("replan_context.height_m", self.height_m, ()))
         if height <= FOOT_RADIUS_M:
             raise CommandError(
@@ -125,9 +149,9 @@ class ReplanRecord:
 
     status: ``"outside"`` (untouched), ``"moved"``, ``"moved_other_edge"`` (the paper's
     projection, nearer or other edge line), ``"nearest_reachable"`` (neither edge line was
-    reachable: the grid's nearest reachable free point), ``"stay"`` (nothing on the grid was
-    reachable: where the foot stands now), ``"invalid_input"`` (a non-finite planned foothold,
-    returned unchanged).
+    reachable, or its swing passed over the hole: the grid's nearest reachable free point with
+    a clear swing), ``"stay"`` (nothing on the grid was: where the foot stands now),
+    ``"invalid_input"`` (a non-finite planned foothold, returned unchanged).
     """
 
     t_s: float
@@ -148,7 +172,8 @@ class ReachableReplanner:
     Every call that moves a foothold is kept in :attr:`records` (for the metrics).
 
     Args:
-        manway: the hole; the keep-out is it grown by ``config.clearance_m``.
+        manway: the hole; the keep-out is it grown by ``config.clearance_m``, and by the
+            estimate's uncertainty margin of each call (:meth:`uncertainty_margin_m`).
         legs: one leg's kinematics per FEET name (``manway.locomotion.a1_legs()``): its
             ``reachable(p_foot_trunk)`` and ``geometry.neutral_xy_trunk(foot)``.
         config: the parameters.
@@ -170,15 +195,11 @@ class ReachableReplanner:
             raise ConfigError(f"replanner.legs lacks the kinematics of {missing}")
         self.config = config
         self.legs = dict(legs)
-        c = config.clearance_m
-        #: The region footholds are kept out of: the manway grown by the clearance.
-        self.keepout = Manway(
-            center=manway.center,
-            size_x=manway.size_x + 2 * c,
-            size_y=manway.size_y + 2 * c,
-            yaw=manway.yaw,
-        )
-        self.projection = FootholdReplanner.from_manway(self.keepout, config.eps, config.margin_m)
+        self.manway = manway
+        #: The region footholds are kept out of with an exact state: the manway grown by the
+        #: clearance.
+        self.keepout = self._keepout(0.0)
+        self._projections: dict[int, FootholdReplanner] = {}
         nx, ny = config.grid
         gx, gy = np.meshgrid(
             np.linspace(-config.reach_x_m, config.reach_x_m, nx),
@@ -186,6 +207,29 @@ class ReachableReplanner:
         )
         self._grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
         self.records: list[ReplanRecord] = []
+
+    def _keepout(self, margin_m: float) -> Manway:
+        c = self.config.clearance_m + margin_m
+        m = self.manway
+        return Manway(center=m.center, size_x=m.size_x + 2 * c, size_y=m.size_y + 2 * c, yaw=m.yaw)
+
+    def uncertainty_margin_m(self, position_std_m: float) -> float:
+        """How much the keep-out grows for a position estimate of this standard deviation:
+        min(k sigma, the bound), rounded up to the millimetre (one keep-out per millimetre is
+        built and kept), m."""
+        c = self.config
+        margin = min(c.uncertainty_sigmas * position_std_m, c.max_uncertainty_margin_m)
+        return math.ceil(round(margin * 1e3, 6)) * 1e-3
+
+    def projection(self, position_std_m: float = 0.0) -> FootholdReplanner:
+        """The paper's projection out of the keep-out grown for ``position_std_m``."""
+        key = round(self.uncertainty_margin_m(position_std_m) * 1e3)
+        found = self._projections.get(key)
+        if found is None:
+            c = self.config
+            found = FootholdReplanner.from_manway(self._keepout(key * 1e-3), c.eps, c.margin_m)
+            self._projections[key] = found
+        return found
 
     def _touchdown_base(self, context: ReplanContext) -> np.ndarray:
         """The base (x, y) at touchdown: base + v * lookahead_s, m."""
@@ -209,16 +253,30 @@ class ReachableReplanner:
             return False
         return bool(self.legs[foot].reachable(p_trunk))
 
+    def swing_crosses_hole(
+        self, foot: str, target_xy: np.ndarray, context: ReplanContext
+    ) -> np.ndarray:
+        """(n,) whether the straight swing from where ``foot`` stands to each of the (n, 2)
+        targets descends over the manway grown by the foot's radius (and the estimate's
+        margin): its second half passes over it."""
+        start = context.foot_xy_world[FEET.index(foot)]
+        s = np.linspace(0.5, 1.0, self.config.path_samples)[:, None, None]
+        path = start + s * (np.asarray(target_xy, dtype=float) - start)
+        margin = FOOT_RADIUS_M + self.uncertainty_margin_m(context.position_std_m)
+        return np.any(self.manway.contains(path, margin=margin), axis=0)
+
     def nearest_reachable(
         self, foot: str, p_xy: np.ndarray, context: ReplanContext
     ) -> np.ndarray | None:
-        """The grid point outside the keep-out and reachable that is nearest p_xy, or None."""
+        """The grid point outside the keep-out, reachable and with a swing clear of the hole
+        that is nearest p_xy, or None."""
         base = self._touchdown_base(context)
         yaw = context.yaw_rad
         rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
         neutral = self.legs[foot].geometry.neutral_xy_trunk(foot)
         world = base + (neutral + self._grid) @ rot.T
-        free = ~self.projection.contains(world)
+        free = ~self.projection(context.position_std_m).contains(world)
+        free &= ~self.swing_crosses_hole(foot, world, context)
         candidates = [w for w in world[free] if self.reachable(foot, w, context)]
         if not candidates:
             return None
@@ -242,9 +300,12 @@ class ReachableReplanner:
                 f"Got {planned_xy!r}"
             )
         p_xy = raw[:2].astype(float)
-        safe, info = self.projection(p_xy, lambda x: self.reachable(foot, x, context))
+        projection = self.projection(context.position_std_m)
+        safe, info = projection(p_xy, lambda x: self.reachable(foot, x, context))
         safe = np.asarray(safe, dtype=float)[:2]
         status = info.status
+        if status != "invalid_input" and self.swing_crosses_hole(foot, safe[None], context)[0]:
+            status = "unreachable"
         if status == "unreachable":
             nearest = self.nearest_reachable(foot, p_xy, context)
             if nearest is None:
@@ -252,6 +313,6 @@ class ReachableReplanner:
             else:
                 safe, status = nearest, "nearest_reachable"
         record = ReplanRecord(context.t_s, foot, p_xy.copy(), safe.copy(), status)
-        if info.moved:
+        if record.moved:
             self.records.append(record)
         return safe, record
