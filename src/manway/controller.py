@@ -149,12 +149,12 @@ class Controller:
 
 
 class CommandSource(Protocol):
-    """What drives the walking controller: the gait command for a state and the running gait,
-    and the world velocity (m/s, (2,)) the base is being commanded to move at."""
+    """What drives the walking controller: the gait command for an observation and the running
+    gait, and the world velocity (m/s, (2,)) the base is being commanded to move at."""
 
     velocity_world: np.ndarray
 
-    def __call__(self, state: RobotState, gait: str) -> Command: ...
+    def __call__(self, observation: Observation, gait: str) -> Command: ...
 
 
 class ConstantCommand:
@@ -164,7 +164,7 @@ class ConstantCommand:
         self.command = command
         self.velocity_world = np.zeros(2)
 
-    def __call__(self, state: RobotState, gait: str) -> Command:
+    def __call__(self, observation: Observation, gait: str) -> Command:
         return self.command
 
 
@@ -175,7 +175,8 @@ class WalkingPolicy:
     With a ``replanner`` (:class:`~manway.safety.ReachableReplanner`), every planned touchdown
     goes through it, with the tick's context handed over explicitly: the observed base pose,
     the commanded velocity of the tick before (the base moves on at it until touchdown), the
-    walking height and where the feet stand.
+    walking height, where the feet stand and the observation's position uncertainty (the
+    keep-out grows by it).
     """
 
     def __init__(
@@ -194,6 +195,11 @@ class WalkingPolicy:
         self._context: ReplanContext | None = None
         self._state: RobotState | None = None
         self._velocity_world = np.zeros(2)
+        self._position_std_m = 0.0
+        #: The gaits' planned contacts of the last tick, (5,) CONTACT_POINTS order (the roller
+        #: never: walking keeps the arm free).
+        self.planned_contact = np.ones(5, dtype=bool)
+        self.planned_contact[4] = False
         if replanner is not None:
             controller.locomotion.set_replan(self._replan)
 
@@ -209,6 +215,7 @@ class WalkingPolicy:
                 velocity_world=self._velocity_world,
                 height_m=self.height_m,
                 foot_xy_world=self.controller.foot_positions_world[:, :2].copy(),
+                position_std_m=self._position_std_m,
             )
         safe_xy, _ = self.replanner(foot, planned_xy, self._context)
         return safe_xy
@@ -216,6 +223,9 @@ class WalkingPolicy:
     def step(self, observation: Observation) -> tuple[MotorCommand, TickInfo]:
         state = observation.state
         self._state, self._context = state, None
+        self._position_std_m = observation.position_std_m
         self._velocity_world = np.array(self.commands.velocity_world, dtype=float)
-        command = self.commands(state, self.controller.locomotion.gait)
-        return self.controller.step(state, command, self.h_gait, observation.contact)
+        command = self.commands(observation, self.controller.locomotion.gait)
+        motor, info = self.controller.step(state, command, self.h_gait, observation.contact)
+        self.planned_contact[:4] = info.reference.in_contact
+        return motor, info

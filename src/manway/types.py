@@ -112,7 +112,10 @@ class Contact:
 class Observation:
     """What a policy is given each tick (see :mod:`manway.sim.sensing`): state, the robot state
     it acts on (Pinocchio conventions, estimated or exact); contact, (5,) bool in
-    CONTACT_POINTS order, which contact points are detected on a tray."""
+    CONTACT_POINTS order, which contact points are detected on a tray; position_std_m, the
+    largest standard deviation of the base position's uncertainty, m (0: the exact state), which
+    the safety layer grows its margins by (docs/estimation.md, "The margin rule")."""
 
     state: RobotState
     contact: np.ndarray
+    position_std_m: float = 0.0

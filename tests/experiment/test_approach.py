@@ -34,11 +34,16 @@ def _assert_safe_success(result):
     # The gait ellipse is entered, so the robot must have switched to the crawl there.
     switches = [s for s in m["gait_switches"] if s[1:] == ["trot", "crawl"]]
     assert switches
+    # The switch is decided on the observed base (the estimate): inside h_gait there, and the
+    # true base within the estimate's error of it.
     run = result.details
     t, q = np.asarray(run.scorer.t), np.asarray(run.scorer.q)
+    observed = run.estimation.records["p_est"]
     for t_switch, _, _ in switches:
         k = np.searchsorted(t, t_switch)
-        assert run.mission.h_gait.h(q[k, :2]) < 0.0
+        assert run.mission.h_gait.h(observed[k, :2]) < 0.0
+        error = np.linalg.norm(observed[k, :2] - q[k, :2])
+        assert error <= 3.0 * max(run.estimation.records["std"][k], 1e-3) + 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +54,12 @@ def default_run():
 def test_default_experiment_is_safe_and_reaches_the_goal(default_run):
     _assert_safe_success(default_run)
     m = default_run.metrics
+    # On the robot's own sensing (the default), with the manway fix.
+    e, c = m["estimation"], m["contact_detection"]
+    assert e["mode"] == "estimated"
+    assert e["velocity_rms_mps"] <= 0.05 and e["yaw_error_max_rad"] <= np.radians(1.0)
+    assert e["position_error_final_m"] <= 0.02
+    assert c["f1"] >= 0.97 and c["touchdown_delay_p95_ms"] <= 15.0
     # The left feet are the ones moved out of the manway, as in the paper.
     assert m["replanned_footholds"] > 0
     assert m["replanned_by_foot"]["FL"] + m["replanned_by_foot"]["RL"] > 0
@@ -116,6 +127,25 @@ def test_scenarios(overrides):
     _assert_safe_success(_run(overrides))
 
 
+def test_every_manway_fix_lost_stays_safe():
+    """The 10 Hz manway fix drops out for the whole run: odometry alone. The estimate's
+    uncertainty grows; the keep-out grows with it, and should 3 sigma outgrow the filter's error
+    budget the mission stops (estimate_unfit) rather than walk on. Either way no safety metric
+    is broken."""
+    m = _run(["sensing.fix.dropout_probability=1.0"]).metrics
+    assert m["estimation"]["mode"] == "estimated"
+    assert m["success"] or m["failure_reason"]["code"] == "estimate_unfit", m["failure_reason"]
+    assert not m["fell"] and m["min_h_path_paper"] >= 0.0
+    assert m["touchdowns_in_manway"] == 0 and m["feet_into_manway"] == 0
+    assert m["estimation"]["position_std_max_m"] > 0.01
+
+
+def test_the_ideal_sensing_ablation_still_runs():
+    m = _run(['sensing.mode="ideal"']).metrics
+    assert m["success"], m["failure_reason"]
+    assert m["estimation"]["mode"] == "ideal" and m["estimation"]["position_error_max_m"] == 0.0
+
+
 @pytest.mark.parametrize(
     ("overrides", "field"),
     [
@@ -143,23 +173,28 @@ def test_bad_file_and_cli_errors(tmp_path, capsys):
     assert main(["run", str(EXPERIMENT), "--set", "manway.yaw_rad=[1]"]) == 2
 
 
+def test_a_start_inside_the_filters_ellipse_is_refused():
+    with pytest.raises(ConfigError, match=r"inside the filter's ellipse"):
+        load_experiment(EXPERIMENT, ["start.position_m=[0.15,0.25]", "start.yaw_rad=1.5708"])
+
+
 def test_the_mission_stops_when_the_filter_cannot_guarantee_safety():
-    """A start inside the enforced ellipse (but outside the manway): the filter brakes with
-    status outside_safe_set, and the mission stops the run with that reason."""
+    """The reduced model inside the enforced ellipse (but outside the manway): the filter brakes
+    with status outside_safe_set, and the mission stops the run with that reason."""
     from manway.experiments.approach import ApproachMission
     from manway.experiments.approach_run import _ApproachScorer
     from manway.robot import RobotModel
-    from manway.types import RobotState
+    from manway.types import Observation, RobotState
 
-    config = load_experiment(EXPERIMENT, ["start.position_m=[0.15,0.25]", "start.yaw_rad=1.5708"])
-    mission = ApproachMission(config)
-    assert (
-        mission.enforced.h(np.array([0.15, 0.25])) < 0.0 < mission.h_path.h(np.array([0.15, 0.25]))
-    )
+    mission = ApproachMission(load_experiment(EXPERIMENT))
+    inside = np.array([0.15, 0.25])
+    assert mission.enforced.h(inside) < 0.0 < mission.h_path.h(inside)
+    mission.governor.reset(inside)
     robot = RobotModel()
     q = robot.standing_q.copy()
-    q[0:2] = (0.15, 0.25)
-    mission(RobotState(q=q, v=np.zeros(robot.nv), t=0.0), "trot")
+    q[0:2] = inside
+    state = RobotState(q=q, v=np.zeros(robot.nv), t=0.0)
+    mission(Observation(state, np.ones(5, dtype=bool)), "trot")
     assert "outside_safe_set" in mission.unsafe
 
     class _Plant:  # the scorer's end rule reads nothing else of the plant here

@@ -15,6 +15,7 @@ from manway.errors import ConfigError
 from manway.experiments.campaign import draw_scenario, load_campaign, replay, run_campaign
 from manway.experiments.campaign_report import h_path_key, wilson_interval
 from manway.geometry import TRAY_SPACING_M
+from manway.sim.sensors import SensorConfig
 
 CAMPAIGN = Path(__file__).resolve().parents[2] / "experiments" / "campaign.toml"
 #: A run this short cannot reach the goal: the campaign's machinery is what is tested.
@@ -49,6 +50,14 @@ def test_draws_stay_in_their_ranges_and_reach_the_experiment_config():
         assert len(s.perturbation.pushes) <= 2
         assert all(math.hypot(*p.dv_mps) <= 0.3 for p in s.perturbation.pushes)
         assert s.perturbation.spacing_m == TRAY_SPACING_M
+        # The robot's sensing: its noise scaled, its latency and seeds drawn.
+        sensors, default = s.config.sensing.sensors, SensorConfig()
+        scale = f["sensing_noise_scale"]
+        assert 0.5 <= scale <= 2.0
+        assert sensors.dq_noise_radps == pytest.approx(default.dq_noise_radps * scale)
+        assert sensors.foot_force_offset_n == default.foot_force_offset_n
+        assert sensors.delay_ticks == f["sensing_latency_ticks"] and 0 <= sensors.delay_ticks <= 5
+        assert s.config.sensing.fix.seed == sensors.seed == int(f["sensing_seed"])
 
 
 def test_an_invalid_draw_is_drawn_again_and_counted():
@@ -105,6 +114,7 @@ def test_a_tiny_campaign_runs_resumes_and_replays(tmp_path):
     assert summary["runs"] == 3 and summary["computed_runs"] == 3
     assert summary["engine"] == "ray"
     assert summary["succeeded"] + len(summary["failures"]) == 3
+    assert summary["crashed"] == sum(f["stage"] == "crashed" for f in summary["failures"])
     low, high = summary["success_ci95"]
     assert low <= summary["success_rate"] <= high
     assert {f["stage"] for f in summary["failures"]} <= {"approach"}

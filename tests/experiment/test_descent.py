@@ -2,6 +2,7 @@
 and ascent (experiment 1)."""
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from manway.cli import main
 from manway.errors import ConfigError
 from manway.experiments import load_experiment
 from manway.experiments.descent import DescentConfig, ascent_plan, descent_plan, run_descent
+from manway.sim.run_log import load_replay
 from manway.transition import default_plan_path, load_plan, save_plan
 
 EXPERIMENT = Path(__file__).resolve().parents[2] / "experiments" / "descent.toml"
@@ -38,8 +40,24 @@ def test_approach_gather_descend_and_climb_back(tmp_path):
         assert stage["min_clearance_to_manway_edges_m"] > 0.0
         assert stage["max_torque_ratio"] <= 1.0
         assert stage["final_base_position_error_m"] < 0.01
-    for figure in ("fig8.png", "fig6.png", "fig6_up.png"):
+    for figure in ("fig8.png", "fig6.png", "fig6_up.png", "estimation.png"):
         assert (out / figure).stat().st_size > 10_000
+    # On the robot's own sensing (the default), one estimate for the whole mission.
+    e, c = metrics["estimation"], metrics["contact_detection"]
+    assert e["mode"] == "estimated"
+    assert e["velocity_rms_mps"] <= 0.05 and e["yaw_error_max_rad"] <= math.radians(1.0)
+    assert e["position_error_final_m"] <= 0.02
+    assert c["f1"] >= 0.97 and c["touchdown_delay_p95_ms"] <= 15.0
+    # The replay holds the whole mission, every stage named.
+    replay = load_replay(out)
+    assert [name for _, name in replay.meta["stages"]] == ["approach", "gather", "descent", "ascent"]
+    simulated = (
+        approach["sim_duration_s"]
+        + gather["duration_s"]
+        + metrics["descent"]["simulated_s"]
+        + metrics["ascent"]["simulated_s"]
+    )
+    assert replay.t_s[-1] == pytest.approx(simulated, abs=0.05)
 
 
 def test_configuration_errors_are_named():

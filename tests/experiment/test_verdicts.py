@@ -29,7 +29,8 @@ def _approach_run(robot, path, touchdowns=(), entries=(), phase="done"):
     mission = ApproachMission(CONFIG)
     mission.phase = phase
     mission.phase_log.append((0.5, phase))
-    mission.p_ref_log = [np.asarray(p, dtype=float) for p in path]
+    for p in path:
+        mission.p_ref_log.append(p_ref=p)
     n = len(path)
     scorer = SimpleNamespace(
         t=[1e-3 * k for k in range(n)],
@@ -43,7 +44,7 @@ def _approach_run(robot, path, touchdowns=(), entries=(), phase="done"):
         self_contact_ticks=0,
         self_contact_pairs={},
     )
-    loop = SimpleNamespace(fell=False, fall_reason="", wall_s=1.0, policy_s=np.full(n, 1e-4))
+    loop = SimpleNamespace(fell=False, fall_reason="", wall_s=1.0, tick_s=np.full(n, 1e-4))
     controller = SimpleNamespace(locomotion=SimpleNamespace(log=[]))
     return SimpleNamespace(
         scorer=scorer, mission=mission, loop=loop, controller=controller, replanner=None
@@ -156,7 +157,8 @@ def test_a_walk_that_fell_names_it(robot):
             "wbc_s": np.array([1e-4, 1e-4]),
         },
         torque_clipped_ticks={},
+        estimation=None,
     )
-    loop = SimpleNamespace(fell=True, fall_reason="tilt", wall_s=1.0, policy_s=np.array([1e-4]))
+    loop = SimpleNamespace(fell=True, fall_reason="tilt", wall_s=1.0, tick_s=np.array([1e-4]))
     m = walk_metrics(log, loop, settle_s=5.0)
     assert not m["success"] and m["failure_reason"] == {"code": "fell", "detail": "fell (tilt)"}

@@ -27,7 +27,7 @@ from manway.robot.names import FEET
 from manway.sim.loop import FallMonitor, LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.sensing import IdealSensing
-from manway.types import Observation, RobotState
+from manway.types import Observation
 from manway.world import ColumnConfig, TrayConfig
 
 #: Mean velocity tolerance, relative to the command.
@@ -252,8 +252,8 @@ class _GaitSchedule:
         self.t = 0.0
         self.velocity_world = np.zeros(2)
 
-    def __call__(self, state: RobotState, gait: str) -> Command:
-        self.t = state.t
+    def __call__(self, observation: Observation, gait: str) -> Command:
+        self.t = observation.state.t
         return SWITCH_COMMAND
 
     def h_gait(self, base_xy_world: np.ndarray) -> float:

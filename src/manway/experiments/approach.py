@@ -46,7 +46,9 @@ from manway.safety import (
     saturate,
 )
 from manway.sim.plant import PlantConfig
-from manway.types import RobotState
+from manway.sim.sensing import SensingConfig
+from manway.sim.tick_records import TickRecords
+from manway.types import Observation
 from manway.validation import in_range, nonnegative, positive
 from manway.world import ColumnConfig, manway_column
 
@@ -57,6 +59,7 @@ __all__ = [
     "MissionConfig",
     "SafetyConfig",
     "approach_column",
+    "enforced_barrier",
 ]
 
 #: The final reference has arrived when it is this fraction of the goal tolerance from the goal.
@@ -71,8 +74,11 @@ _TICK_S = PlantConfig().control_dt_s
 class SafetyConfig:
     """replanning: footholds out of the manway. path_axes_m, gait_axes_m: (a, b) of h_path and
     h_gait, m, a along the manway's x. filter_margin_m: added to h_path's (a, b) in the filter,
-    m. The filter itself (on/off, poles, input bound, tie-break) is ``governor``'s; the
-    re-planner's push and keep-out are ``replanner``'s."""
+    m. estimate_margin_m: added to both as well, m: the budget for the position estimate's
+    error, which the mission checks every tick (3 sigma of the estimate must stay within it,
+    or the run stops: docs/estimation.md, "The margin rule"). The filter itself (on/off,
+    poles, input bound, tie-break) is ``governor``'s; the re-planner's push and keep-out are
+    ``replanner``'s."""
 
     RENAMED: ClassVar[dict[str, str]] = {
         "path_axes": "path_axes_m",
@@ -90,8 +96,12 @@ class SafetyConfig:
     path_axes_m: tuple[float, float] = (0.19, 0.31)
     gait_axes_m: tuple[float, float] = (0.49, 0.88)
     filter_margin_m: tuple[float, float] = (0.25, 0.14)
+    estimate_margin_m: float = 0.05
+    estimate_sigmas: float = 3.0
 
     def __post_init__(self) -> None:
+        nonnegative("safety.estimate_margin_m", self.estimate_margin_m)
+        positive("safety.estimate_sigmas", self.estimate_sigmas)
         for i, axis in enumerate("ab"):
             positive(f"safety.path_axes_m[{i}] ({axis})", self.path_axes_m[i])
             positive(f"safety.gait_axes_m[{i}] ({axis})", self.gait_axes_m[i])
@@ -180,6 +190,7 @@ class ApproachConfig:
     mission: MissionConfig = field(default_factory=MissionConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:
@@ -199,6 +210,14 @@ class ApproachConfig:
         in_range("governor.speed_mps", self.governor.speed_mps, 0.0, fastest, "m/s (the gaits')")
         manway = self.manway.manway()
         _check_start(self.start, manway)
+        start = np.asarray(self.start.position_m, dtype=float)
+        if enforced_barrier(self).h(start) < 0.0:
+            raise ConfigError(
+                f"start.position_m={self.start.position_m} is inside the filter's ellipse "
+                f"(h_path grown by safety.filter_margin_m and safety.estimate_margin_m) round "
+                f"manway.center_m={self.manway.center_m}: the filter cannot certify a start "
+                f"inside its own safe set; start further from the manway"
+            )
         try:
             approach_column(self)
         except GeometryError as exc:
@@ -245,11 +264,8 @@ class ApproachMission:
         s, m, g = config.safety, config.mission, config.governor
         self.h_path = EllipseBarrier(manway.center_array, *s.path_axes_m, manway.yaw)
         self.h_gait = EllipseBarrier(manway.center_array, *s.gait_axes_m, manway.yaw)
-        mx, my = s.filter_margin_m
-        #: The ellipse the filter enforces: h_path grown by the filter margin.
-        self.enforced = EllipseBarrier(
-            manway.center_array, s.path_axes_m[0] + mx, s.path_axes_m[1] + my, manway.yaw
-        )
+        #: The ellipse the filter enforces.
+        self.enforced = enforced_barrier(config)
         self.governor = ReferenceGovernor(self.enforced, g, dt_s)
         self.governor.reset(np.asarray(config.start.position_m, dtype=float))
         self.goto = SaturatedP(kp=g.kp / g.kd, v_max_mps=g.speed_mps)
@@ -268,19 +284,32 @@ class ApproachMission:
         self.filter_fallbacks = 0
         self.phase_log: list[tuple[float, str]] = [(0.0, "approach")]
         #: The reduced model's position p_ref (x, y), world, m, one row per tick.
-        self.p_ref_log: list[np.ndarray] = []
+        self.p_ref_log = TickRecords(
+            {"p_ref": ((2,), float)}, int(math.ceil(config.mission.timeout_s / dt_s))
+        )
         self._done_since: float | None = None
         self._final_ref = np.zeros(2)
         #: Why the mission stopped on the filter's word ("" while it has not).
         self.unsafe = ""
+        #: Why it stopped because its estimate was unfit to walk by the manway ("": it was fit).
+        self.unfit = ""
 
     def _set_phase(self, t: float, phase: str) -> None:
         self.phase = phase
         self.phase_log.append((t, phase))
 
-    def __call__(self, state: RobotState, gait: str) -> Command:
+    def __call__(self, observation: Observation, gait: str) -> Command:
         """The gait command for this tick (and the phase transitions it implies)."""
+        state = observation.state
         m, t = self.config.mission, state.t
+        spread = self.config.safety.estimate_sigmas * observation.position_std_m
+        if spread > self.config.safety.estimate_margin_m and not self.unfit:
+            # The filter's guarantee holds for the true base only while the estimate's error
+            # stays within the budget its ellipse was grown by: stop rather than walk on.
+            self.unfit = (
+                f"the position estimate's {self.config.safety.estimate_sigmas:g} sigma "
+                f"({spread:.3f} m) exceeds safety.estimate_margin_m at t={t:.3f} s"
+            )
         p = state.q[0:2]
         yaw = yaw_of(state.q)
         yaw_d = self.config.start.yaw_rad
@@ -326,7 +355,7 @@ class ApproachMission:
             self.velocity_world = np.zeros(2)
         if self.phase != "approach":
             v_cmd = self.velocity_world
-        self.p_ref_log.append(self.p_ref.copy())
+        self.p_ref_log.append(p_ref=self.p_ref)
         c, s = math.cos(yaw), math.sin(yaw)
         vx = c * v_cmd[0] + s * v_cmd[1]
         vy = -s * v_cmd[0] + c * v_cmd[1]
@@ -359,6 +388,16 @@ class ApproachMission:
         self._final_ref = np.asarray(p_world, dtype=float).copy()
         self._set_phase(t, "final")
         return False
+
+
+def enforced_barrier(config: ApproachConfig) -> EllipseBarrier:
+    """The ellipse the filter enforces: h_path grown by the filter margin and the estimate's
+    error budget."""
+    s, manway = config.safety, config.manway.manway()
+    mx, my = np.asarray(s.filter_margin_m) + s.estimate_margin_m
+    return EllipseBarrier(
+        manway.center_array, s.path_axes_m[0] + mx, s.path_axes_m[1] + my, manway.yaw
+    )
 
 
 def approach_column(config: ApproachConfig) -> ColumnConfig:

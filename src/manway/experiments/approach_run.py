@@ -17,6 +17,7 @@ from manway.experiments.approach import (
     MissionConfig,
     approach_column,
 )
+from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult, deadline_metrics, failure
 from manway.locomotion import a1_legs
 from manway.robot import FEET, RobotModel, wrap_angle, yaw_of
@@ -25,14 +26,18 @@ from manway.sim.ground_truth import feet_touching, unplanned_contacts
 from manway.sim.loop import FallMonitor, LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
-from manway.sim.sensing import IdealSensing
+from manway.sim.run_log import RunLog
+from manway.sim.sensing import Sensing, make_sensing
+from manway.sim.tick_records import TickRecords
 from manway.types import Observation
 
 __all__ = [
     "ApproachRun",
     "approach_metrics",
+    "approach_ticks",
     "approach_verdict",
     "run_approach",
+    "save_replay",
     "simulate_approach",
 ]
 
@@ -47,18 +52,22 @@ class _ApproachScorer:
     """The loop's hook for experiment 2: per-tick records from the simulator (ground truth:
     touchdowns, feet sunk into the hole) and the mission's end."""
 
-    def __init__(self, mission: ApproachMission, robot: RobotModel, progress: Any) -> None:
+    def __init__(
+        self, mission: ApproachMission, robot: RobotModel, progress: Any, capacity: int = 4096
+    ) -> None:
         self.mission, self.robot, self.progress = mission, robot, progress
-        self.t: list[float] = []
-        self.q: list[np.ndarray] = []
-        self.phases: list[str] = []
-        self.gaits: list[str] = []
-        self.wbc_ok: list[bool] = []
+        #: Per tick: time (s), the true q, the gait running ("crawl" or "trot") and whether
+        #: the whole-body QP solved.
+        self.records = TickRecords(
+            {"t": ((), float), "q": ((robot.nq,), float), "crawl": ((), bool), "wbc_ok": ((), bool)},
+            capacity,
+        )
         self.touchdowns: list[tuple[float, str, np.ndarray]] = []
         self.entries: list[tuple[float, str]] = []
         self._last_contact_t = np.zeros(4)
         self._sunk = np.zeros(4, dtype=bool)
         self._at_rest = False
+        self._observed_xy = np.zeros(2)
         #: Ticks with a contact of the world other than a foot's (or the roller's).
         self.unplanned_ticks = 0
         #: Each such pair ("body/body") and when it was first seen, s.
@@ -68,16 +77,31 @@ class _ApproachScorer:
         self.self_contact_ticks = 0
         self.self_contact_pairs: dict[str, float] = {}
 
+    @property
+    def t(self) -> np.ndarray:
+        """(n,) time of each tick, s."""
+        return self.records["t"]
+
+    @property
+    def q(self) -> np.ndarray:
+        """(n, nq) the true configuration of each tick."""
+        return self.records["q"]
+
+    @property
+    def wbc_ok(self) -> np.ndarray:
+        """(n,) whether each tick's QP solved."""
+        return self.records["wbc_ok"]
+
     def before_step(
         self, tick: int, observation: Observation, info: TickInfo, plant: MuJoCoPlant
     ) -> None:
         truth = plant.state()
         t = truth.t
-        self.t.append(t)
-        self.q.append(truth.q)
-        self.phases.append(self.mission.phase)
-        self.gaits.append(info.reference.gait)
-        self.wbc_ok.append(bool(info.wbc.ok))
+        self.records.append(
+            t=t, q=truth.q, crawl=info.reference.gait == "crawl", wbc_ok=bool(info.wbc.ok)
+        )
+        # The mission's end is the robot's own decision: on what it observes, not the truth.
+        self._observed_xy = observation.state.q[0:2]
         ref = info.reference
         self._at_rest = bool(
             ref.all_in_contact
@@ -109,10 +133,9 @@ class _ApproachScorer:
             self.progress.refresh()
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
-        if self.mission.unsafe:
-            return Stop("abort", self.mission.unsafe)
-        state = plant.state()
-        if self.mission.finished(state.t, state.q[0:2], self._at_rest):
+        if self.mission.unsafe or self.mission.unfit:
+            return Stop("abort", self.mission.unsafe or self.mission.unfit)
+        if self.mission.finished(self.records["t"][-1], self._observed_xy, self._at_rest):
             return Stop("done", "at the goal for mission.hold_s, at rest")
         return None
 
@@ -128,6 +151,8 @@ class ApproachRun:
     mission: ApproachMission
     controller: Controller
     replanner: ReachableReplanner | None
+    sensing: Sensing
+    estimation: EstimationScorer
 
 
 def simulate_approach(
@@ -135,8 +160,16 @@ def simulate_approach(
     plant: MuJoCoPlant,
     recorder: Recorder | None = None,
     progress: Any = None,
+    sensing: Sensing | None = None,
+    estimation: EstimationScorer | None = None,
+    run_log: RunLog | None = None,
 ) -> ApproachRun:
-    """Run the approach on ``plant`` (built on :func:`approach_column`, at the start pose)."""
+    """Run the approach on ``plant`` (built on :func:`approach_column`, at the start pose).
+
+    ``sensing`` (default: ``config.sensing``'s, started at the plant's pose) is what the robot
+    observes and ``estimation`` scores it; a longer mission hands both on from stage to stage,
+    and its ``run_log`` (the replay) too.
+    """
     robot = RobotModel()
     mission = ApproachMission(config, dt_s=plant.config.control_dt_s)
     replanner = (
@@ -148,24 +181,47 @@ def simulate_approach(
     policy = WalkingPolicy(
         controller, mission, mission.h_gait.h, replanner=replanner, height_m=config.gait.height_m
     )
-    scorer = _ApproachScorer(mission, robot, progress)
-    ticks = int(round(config.mission.timeout_s / plant.config.control_dt_s))
+    if sensing is None:
+        sensing = make_sensing(config.sensing, plant, mission.manway, robot=robot)
+    ticks = approach_ticks(config, plant)
+    if estimation is None:
+        estimation = EstimationScorer(sensing, ticks)
+    scorer = _ApproachScorer(mission, robot, progress, ticks)
     clipped = plant.clipped_ticks
     loop = simulate(
         plant,
         policy,
-        IdealSensing(plant),
+        sensing,
         ticks,
-        hooks=(FallMonitor(), scorer),
+        hooks=(FallMonitor(), scorer, estimation, *((run_log,) if run_log else ())),
         recorder=recorder,
     )
-    run = ApproachRun({}, loop, scorer, mission, controller, replanner)
+    run = ApproachRun({}, loop, scorer, mission, controller, replanner, sensing, estimation)
     run.metrics = approach_metrics(run)
+    run.metrics.update(estimation.metrics(plant.config.control_dt_s))
     run.metrics["torque_clipped_ticks"] = {
         "plant": plant.clipped_ticks - clipped,
         "integrator": controller.impedance.clipped_ticks,
     }
     return run
+
+
+def approach_ticks(config: ApproachConfig, plant: MuJoCoPlant) -> int:
+    """The approach's tick budget: its timeout."""
+    return int(round(config.mission.timeout_s / plant.config.control_dt_s))
+
+
+def save_replay(log: RunLog, run: ApproachRun, out_dir: Path, experiment: str) -> None:
+    """The replay of a run that walked the approach (docs/viewer.md): its ellipses, footholds
+    and re-plans."""
+    m = run.mission
+    log.save(
+        out_dir,
+        barriers={"h_path": m.h_path, "h_path_enforced": m.enforced, "h_gait": m.h_gait},
+        touchdowns=run.controller.locomotion.touchdowns,
+        replans=run.replanner.records if run.replanner is not None else (),
+        experiment=experiment,
+    )
 
 
 def approach_metrics(run: ApproachRun) -> dict[str, Any]:
@@ -191,7 +247,7 @@ def approach_metrics(run: ApproachRun) -> dict[str, Any]:
         "goal_yaw_error_rad": abs(wrap_angle(yaw_of(q[-1]) - mission.goal_yaw_world)),
         "min_h_path_paper": float(np.min(mission.h_path.h(p))),
         "min_h_path_enforced": float(np.min(mission.enforced.h(p))),
-        "min_h_path_reference": float(np.min(mission.h_path.h(np.array(mission.p_ref_log)))),
+        "min_h_path_reference": float(np.min(mission.h_path.h(mission.p_ref_log["p_ref"]))),
         "touchdowns_in_manway": len(in_manway),
         "touchdowns": len(sc.touchdowns),
         "feet_into_manway": len(sc.entries),
@@ -209,10 +265,11 @@ def approach_metrics(run: ApproachRun) -> dict[str, Any]:
         "filter_modified_ticks": mission.filter_modified,
         "filter_fallback_ticks": mission.filter_fallbacks,
         "stopped_by_filter": mission.unsafe,
+        "stopped_by_estimate": mission.unfit,
         "qp_failures": int(np.sum(~np.asarray(sc.wbc_ok))),
         "sim_duration_s": float(sc.t[-1]),
         "wall_time_s": run.loop.wall_s,
-        **deadline_metrics(run.loop.policy_s),
+        **deadline_metrics(run.loop.tick_s),
     }
     failure = approach_verdict(metrics, run.mission.config.mission)
     metrics["reached_goal"] = failure is None or failure["code"] != "goal_missed"
@@ -229,12 +286,14 @@ def approach_verdict(metrics: dict[str, Any], mission: MissionConfig) -> dict[st
     into it, the base outside h_path (the paper's ellipse, h >= 0), no fall, no unplanned
     collision (a contact of the world other than a foot's or the roller's), and the filter never
     stopped the mission. Codes, in the order checked:
-    ``stopped_by_filter``, ``fell``, ``foot_in_manway``, ``entered_h_path``,
+    ``stopped_by_filter``, ``estimate_unfit``, ``fell``, ``foot_in_manway``, ``entered_h_path``,
     ``unplanned_collision``, ``goal_missed``.
     """
     m = metrics
     if m["stopped_by_filter"]:
         return failure("stopped_by_filter", m["stopped_by_filter"])
+    if m["stopped_by_estimate"]:
+        return failure("estimate_unfit", m["stopped_by_estimate"])
     if m["fell"]:
         return failure("fell", f"fell ({m['fall_reason']})")
     if m["touchdowns_in_manway"] or m["feet_into_manway"]:
@@ -279,8 +338,9 @@ def run_approach(
     video = out_dir / "run.mp4" if out_dir is not None and config.output.video else None
     recorder = Recorder(plant.model, video, fps=config.output.fps) if video else None
     bar = tqdm(total=int(config.mission.timeout_s), unit="sim s", disable=not progress)
+    log = RunLog(plant, approach_ticks(config, plant))
     try:
-        run = simulate_approach(config, plant, recorder, bar)
+        run = simulate_approach(config, plant, recorder, bar, run_log=log)
     finally:
         bar.close()
         if recorder is not None:
@@ -288,7 +348,9 @@ def run_approach(
     figures: tuple[Path, ...] = ()
     if out_dir is not None:
         plot_fig8(run, out_dir / "fig8.png")
-        figures = (out_dir / "fig8.png",)
+        run.estimation.plot(out_dir / "estimation.png")
+        save_replay(log, run, out_dir, "approach")
+        figures = (out_dir / "fig8.png", out_dir / "estimation.png")
     failure = run.metrics["failure_reason"]
     reason = "" if failure is None else f"{failure['code']}: {failure['detail']}"
     return RunResult("approach", run.metrics["success"], run.metrics, figures, video, reason, run)

@@ -40,6 +40,7 @@ from manway.experiments.result import write_json
 from manway.geometry import TRAY_SPACING_M
 from manway.robot.description import MJCF_PATH
 from manway.sim.physics import PhysicsConfig, Push, apply_physics, robot_links
+from manway.sim.sensors import MAX_DELAY_TICKS
 from manway.validation import choice, finite, integer
 
 __all__ = [
@@ -155,8 +156,37 @@ class DisturbanceRangesConfig:
 
 @dataclass(frozen=True)
 class SensingRangesConfig:
-    """Sensing noise and latency: none yet. The loop's sensing is IdealSensing (the simulator's
-    exact state); the ranges go here with the estimator that would use them."""
+    """[low, high] of the robot's sensing: noise_scale multiplies every white-noise and
+    bias-walk figure of the base file's ``sensing.sensors`` (its encoder quantum and its
+    footForce offset stay), latency_ticks is the LowState's delay (integers, control ticks of
+    1 ms). Each scenario also draws its own noise and fix seeds."""
+
+    noise_scale: Range = (0.5, 2.0)
+    latency_ticks: Range = (0, 5)
+
+    def __post_init__(self) -> None:
+        _check_ranges("sensing", self)
+        if self.noise_scale[0] < 0.0:
+            raise ConfigError(f"sensing.noise_scale[0] must be >= 0. Got {self.noise_scale}")
+        low, high = self.latency_ticks
+        integer("sensing.latency_ticks[0]", low, minimum=0)
+        integer("sensing.latency_ticks[1]", high, minimum=0)
+        if high > MAX_DELAY_TICKS:
+            raise ConfigError(
+                f"sensing.latency_ticks[1] must be <= {MAX_DELAY_TICKS}. Got {high}"
+            )
+
+
+#: SensorConfig's noise figures a campaign scales.
+_SENSOR_NOISE = (
+    "gyro_noise_radps_per_rthz",
+    "gyro_bias_walk_radps2_per_rthz",
+    "accel_noise_mps2_per_rthz",
+    "accel_bias_walk_mps3_per_rthz",
+    "dq_noise_radps",
+    "tau_noise_nm",
+    "foot_force_noise_n",
+)
 
 
 @dataclass(frozen=True)
@@ -283,7 +313,25 @@ def _draw_once(
         pushes.append(Push(t, (size * math.cos(angle), size * math.sin(angle))))
     factors["push_count"] = float(count)
     factors["push_dv_max_mps"] = max((math.hypot(*q.dv_mps) for q in pushes), default=0.0)
+    n = config.sensing
+    factors["sensing_noise_scale"] = _uniform(rng, n.noise_scale)
+    low, high = int(n.latency_ticks[0]), int(n.latency_ticks[1])
+    factors["sensing_latency_ticks"] = float(rng.integers(low, high + 1))
+    factors["sensing_seed"] = float(rng.integers(0, 2**31))
     return factors, physics, tuple(pushes)
+
+
+def _sensing_overrides(config: Any, factors: dict[str, float]) -> tuple[str, ...]:
+    """The drawn sensing as ``--set`` overrides on the scenario's config (its sensors' own
+    figures, scaled)."""
+    sensors = config.sensing.sensors
+    scale, seed = factors["sensing_noise_scale"], int(factors["sensing_seed"])
+    return (
+        *(f"sensing.sensors.{name}={getattr(sensors, name) * scale!r}" for name in _SENSOR_NOISE),
+        f"sensing.sensors.delay_ticks={int(factors['sensing_latency_ticks'])}",
+        f"sensing.sensors.seed={seed}",
+        f"sensing.fix.seed={seed}",
+    )
 
 
 def _overrides(factors: dict[str, float], video: bool) -> tuple[str, ...]:
@@ -315,6 +363,8 @@ def draw_scenario(campaign: Campaign, k: int, video: bool = False) -> Scenario:
         overrides = (*setup.overrides, *_overrides(factors, video))
         try:
             config: Any = from_dict(schema, apply_overrides(campaign.base, list(overrides)))
+            overrides = (*overrides, *_sensing_overrides(config, factors))
+            config = from_dict(schema, apply_overrides(campaign.base, list(overrides)))
             apply_physics(copy.copy(_robot_model()), physics)
         except ConfigError as exc:
             error = exc

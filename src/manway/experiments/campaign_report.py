@@ -137,6 +137,9 @@ def summarize(rows: list[dict[str, Any]], computed: int, wall_s: float) -> dict[
         "safety_violations": sum(_violated(row) for row in rows),
         "falls": falls,
         "goal_misses": misses,
+        # Runs that did not finish (an internal error, a missing metrics.json): failures, and
+        # counted, so that the rate and the counts add up to the runs.
+        "crashed": sum(row["status"] != "done" for row in rows),
         "redraws": sum(row["redraws"] for row in rows),
         "engine": "ray",
         "failures": [

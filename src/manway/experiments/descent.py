@@ -32,16 +32,18 @@ import numpy as np
 from manway.controller import ConstantCommand, Controller, WalkingPolicy
 from manway.errors import ConfigError, GeometryError
 from manway.experiments.approach import ApproachConfig, approach_column
-from manway.experiments.approach_run import simulate_approach
+from manway.experiments.approach_run import approach_ticks, save_replay, simulate_approach
+from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult
-from manway.experiments.transition import TransitionRunConfig, track
+from manway.experiments.transition import TransitionRunConfig, track, track_ticks
 from manway.locomotion import Command, Crawl
 from manway.robot import FEET, RobotModel
 from manway.sim.ground_truth import SceneTruth
 from manway.sim.loop import FallMonitor, Stop, simulate
 from manway.sim.plant import MuJoCoPlant, PlantConfig
 from manway.sim.render import Recorder
-from manway.sim.sensing import IdealSensing
+from manway.sim.run_log import RunLog
+from manway.sim.sensing import Sensing
 from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
 from manway.types import Observation
@@ -120,6 +122,11 @@ class DescentConfig:
                 )
             if stage.output != TransitionRunConfig().output:
                 raise ConfigError(f"{name}.output is the approach's: set approach.output")
+            if stage.sensing != TransitionRunConfig().sensing:
+                raise ConfigError(
+                    f"{name}.sensing is the approach's (one estimate spans the mission): "
+                    f"set approach.sensing"
+                )
         if self.descent.tracking.settle_s != TransitionRunConfig().tracking.settle_s:
             raise ConfigError("descent.tracking.settle_s is the gather's: set gather.settle_s")
 
@@ -263,6 +270,9 @@ def _gather(
     robot: RobotModel,
     spec: GatherConfig,
     recorder: Recorder | None,
+    sensing: Sensing,
+    estimation: EstimationScorer,
+    run_log: RunLog,
 ) -> dict[str, Any]:
     """Re-place the four feet with the crawl; returns the gather's metrics."""
     targets = robot.foot_positions(plan.q[0])
@@ -280,9 +290,9 @@ def _gather(
     loop = simulate(
         plant,
         policy,
-        IdealSensing(plant),
+        sensing,
         int(round(spec.timeout_s / plant.config.control_dt_s)),
-        hooks=(FallMonitor(), end),
+        hooks=(FallMonitor(), end, estimation, run_log),
         recorder=recorder,
     )
     state = plant.state()
@@ -334,29 +344,58 @@ def run_descent(
         scene.see_through_upper_tray()
         recorder = Recorder(plant.model, video, fps=output.fps)
     metrics: dict[str, Any] = {"success": False, "failed_stage": "", "failure_reason": None}
-    stages: dict[str, Any] = {}
+    dt = plant.config.control_dt_s
+    # One replay for the whole mission, sized for every stage's budget.
+    log = RunLog(
+        plant,
+        approach_ticks(config.approach, plant)
+        + int(round(config.gather.timeout_s / dt))
+        + track_ticks(plan, config.descent, dt)
+        + (track_ticks(up, config.ascent, dt) if up is not None else 0),
+    )
+    stages: dict[str, Any] = {"replay": log}
     try:
         bar = tqdm(total=int(config.approach.mission.timeout_s), unit="sim s", disable=not progress)
+        log.begin_stage("approach")
         try:
-            stages["approach"] = simulate_approach(config.approach, plant, recorder, bar)
+            approach = simulate_approach(config.approach, plant, recorder, bar, run_log=log)
         finally:
             bar.close()
-        metrics["approach"] = stages["approach"].metrics
+        stages["approach"] = approach
+        # One estimate spans the mission: every stage observes through the approach's sensing.
+        sensing, estimation = approach.sensing, approach.estimation
+        stages["estimation"] = estimation
+        metrics["approach"] = approach.metrics
         if not metrics["approach"]["success"]:
             return _finish(metrics, "approach", out_dir, stages, video)
+        log.begin_stage("gather")
         metrics["gather"] = _gather(
-            plant, stages["approach"].controller, plan, robot, config.gather, recorder
+            plant,
+            approach.controller,
+            plan,
+            robot,
+            config.gather,
+            recorder,
+            sensing,
+            estimation,
+            log,
         )
         if not metrics["gather"]["success"]:
             return _finish(metrics, "gather", out_dir, stages, video)
         tracking = replace(config.descent.tracking, settle_s=config.gather.settle_s)
         stage = replace(config.descent, tracking=tracking)
-        stages["descent"] = track(plant, scene, plan, stage, recorder, progress)
+        log.begin_stage("descent")
+        stages["descent"] = track(
+            plant, scene, plan, stage, recorder, progress, sensing, estimation, log
+        )
         metrics["descent"] = stages["descent"].metrics
         if not metrics["descent"]["success"]:
             return _finish(metrics, "descent", out_dir, stages, video)
         if up is not None:
-            stages["ascent"] = track(plant, scene, up, config.ascent, recorder, progress)
+            log.begin_stage("ascent")
+            stages["ascent"] = track(
+                plant, scene, up, config.ascent, recorder, progress, sensing, estimation, log
+            )
             metrics["ascent"] = stages["ascent"].metrics
             if not metrics["ascent"]["success"]:
                 return _finish(metrics, "ascent", out_dir, stages, video)
@@ -377,6 +416,7 @@ def _finish(
     """The verdict (the failed stage's code, its sentence prefixed by the stage), the figures
     of the stages that ran (with ``out_dir``), and the result."""
     reason = ""
+    metrics.update(stages["estimation"].metrics(_TICK_S) if "estimation" in stages else {})
     if failed_stage:
         failure = metrics[failed_stage]["failure_reason"]
         metrics["failed_stage"] = failed_stage
@@ -391,6 +431,9 @@ def _finish(
 
         plot_fig8(stages["approach"], out_dir / "fig8.png")
         figures.append(out_dir / "fig8.png")
+        stages["estimation"].plot(out_dir / "estimation.png")
+        figures.append(out_dir / "estimation.png")
+        save_replay(stages["replay"], stages["approach"], out_dir, "descent")
         for name, figure in (("descent", "fig6.png"), ("ascent", "fig6_up.png")):
             if name in stages:
                 plot_fig6(stages[name], RobotModel(), out_dir / figure)

@@ -41,7 +41,7 @@ def plot_fig8(run: ApproachRun, path: Path) -> None:
     re-planned footholds and the manway, (c) base path coloured by gait with the paper's
     h_path, the ellipse the filter enforces, and h_gait."""
     t, q = np.asarray(run.scorer.t), np.asarray(run.scorer.q)
-    gaits = np.asarray(run.scorer.gaits)
+    crawl = run.scorer.records["crawl"]
     touchdowns = run.scorer.touchdowns
     replans = run.replanner.records if run.replanner is not None else []
     mission = run.mission
@@ -92,7 +92,7 @@ def plot_fig8(run: ApproachRun, path: Path) -> None:
     )
     ax_c.add_patch(_ellipse_patch(mission.h_gait, color="tab:red", ls="--", label="h_gait = 0"))
     xy = q[:, 0:2]
-    colours = [_GAIT_COLOURS.get(g, "k") for g in gaits[1:]]
+    colours = [_GAIT_COLOURS["crawl" if c else "trot"] for c in crawl[1:]]
     ax_c.add_collection(
         LineCollection(list(np.stack([xy[:-1], xy[1:]], axis=1)), colors=colours, lw=2)
     )

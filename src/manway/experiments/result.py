@@ -38,9 +38,10 @@ def failure(code: str, detail: str) -> dict[str, str]:
     return {"code": code, "detail": detail}
 
 
-def deadline_metrics(policy_s: np.ndarray) -> dict[str, float | int]:
-    """The controller tick's timing: p50, p99, max (ms) and the ticks over 1 ms."""
-    tick_ms = 1e3 * np.asarray(policy_s, dtype=float)
+def deadline_metrics(tick_s: np.ndarray) -> dict[str, float | int]:
+    """The robot's tick (its observation and its policy step, :attr:`LoopResult.tick_s`):
+    p50, p99, max (ms) and the ticks over 1 ms."""
+    tick_ms = 1e3 * np.asarray(tick_s, dtype=float)
     if tick_ms.size == 0:
         return {
             "controller_tick_p50_ms": math.nan,

@@ -35,21 +35,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
 
 from manway.errors import ConfigError, GeometryError
+from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult, deadline_metrics, failure
 from manway.experiments.specs import ManwayConfig, OutputConfig
-from manway.robot import RobotModel
+from manway.robot import CONTACT_POINTS, RobotModel
 from manway.robot.conventions import base_rotation, roll_pitch
 from manway.sim.ground_truth import SceneTruth, unplanned_contacts
 from manway.sim.loop import LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant, PlantConfig
 from manway.sim.render import Recorder
-from manway.sim.sensing import IdealSensing
+from manway.sim.run_log import RunLog
+from manway.sim.sensing import Sensing, SensingConfig, make_sensing
+from manway.sim.tick_records import TickRecords
 from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
 from manway.transition.poses import TransitionGeometry
@@ -64,6 +67,7 @@ __all__ = [
     "column_for",
     "run_transition",
     "track",
+    "track_ticks",
     "transition_failure",
     "transition_metrics",
     "transition_verdict",
@@ -86,9 +90,11 @@ class TransitionRunConfig:
     size must be the plan's. hold_s: how long the last sample is held after the plan ends, s.
     abort_base_error_m: the run stops (failed) when the base is this far from the plan.
     max_final_tilt_rad: roll and pitch bound of the final pose. clearance_every_ms: sampling
-    period of the edge clearance, ms. touch_tolerance_m: a foot or the roller this close above
-    a tray counts as touching it.
+    period of the edge clearance, ms. sensing: what the robot observes (docs/estimation.md;
+    the fix is of the plan's manway).
     """
+
+    RENAMED: ClassVar[dict[str, str]] = {"touch_tolerance_m": "sensing.touch_tolerance_m"}
 
     experiment: str = "transition"
     direction: str = "down"
@@ -98,14 +104,14 @@ class TransitionRunConfig:
     abort_base_error_m: float = 0.10
     max_final_tilt_rad: float = 0.15
     clearance_every_ms: int = 10
-    touch_tolerance_m: float = 0.002
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:
         choice("experiment", self.experiment, ("transition",))
         choice("direction", self.direction, ("down", "up"))
-        for name in ("abort_base_error_m", "max_final_tilt_rad", "touch_tolerance_m"):
+        for name in ("abort_base_error_m", "max_final_tilt_rad"):
             positive(name, getattr(self, name))
         # At least one control tick of holding the plan's end, where the verdict is taken.
         in_range("hold_s", self.hold_s, _TICK_S, math.inf, "s")
@@ -127,26 +133,34 @@ def column_for(plan: TransitionPlan) -> ColumnConfig:
     )
 
 
-@dataclass
 class TransitionLog:
-    """Per-tick records (arrays after :meth:`arrays`)."""
+    """Per-tick records: the true q, the plan sample tracked and its q_d, the base's error
+    against it (m, rad), the stance set, the detected contacts, whether the clock waited, the
+    QP's success, the largest torque ratio and unplanned contact after the step; and, every
+    ``clearance_every_ms``, the clearance to the manway's edges (m)."""
 
-    t: list = field(default_factory=list)
-    q: list = field(default_factory=list)
-    index: list = field(default_factory=list)
-    q_d: list = field(default_factory=list)
-    base_error: list = field(default_factory=list)
-    stance: list = field(default_factory=list)
-    touching: list = field(default_factory=list)
-    waiting: list = field(default_factory=list)
-    wbc_ok: list = field(default_factory=list)
-    torque_ratio: list = field(default_factory=list)
-    unplanned: list = field(default_factory=list)
-    clearance_t: list = field(default_factory=list)
-    clearance_m: list = field(default_factory=list)
+    def __init__(self, nq: int, capacity: int) -> None:
+        n = len(CONTACT_POINTS)
+        self.ticks = TickRecords(
+            {
+                "t": ((), float),
+                "q": ((nq,), float),
+                "index": ((), int),
+                "q_d": ((nq,), float),
+                "base_error": ((2,), float),
+                "stance": ((n,), bool),
+                "touching": ((n,), bool),
+                "waiting": ((), bool),
+                "wbc_ok": ((), bool),
+                "torque_ratio": ((), float),
+                "unplanned": ((), bool),
+            },
+            capacity,
+        )
+        self.clearance = TickRecords({"clearance_t": ((), float), "clearance_m": ((), float)})
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {name: np.asarray(value) for name, value in vars(self).items()}
+        return {**self.ticks.arrays(), **self.clearance.arrays()}
 
 
 class _TransitionScorer:
@@ -160,9 +174,10 @@ class _TransitionScorer:
         config: TransitionRunConfig,
         dt_s: float,
         progress: Any,
+        capacity: int,
     ) -> None:
         self.scene, self.tracker, self.config = scene, tracker, config
-        self.log = TransitionLog()
+        self.log = TransitionLog(tracker.robot.nq, capacity)
         self.unplanned_pairs: dict[str, float] = {}
         self.aborted = ""
         self.progress = progress
@@ -174,19 +189,20 @@ class _TransitionScorer:
         self, tick: int, observation: Observation, info: TrackerTick, plant: MuJoCoPlant
     ) -> None:
         log, truth = self.log, plant.state()
-        log.t.append(truth.t)
-        log.q.append(truth.q)
-        log.index.append(info.index)
-        log.q_d.append(info.q_d)
-        # The base's reference is the plan's sample (or, while settling, the blend onto it).
-        log.base_error.append(_base_error(info.q_d, truth.q))
-        log.stance.append(info.stance)
-        log.touching.append(observation.contact)
-        log.waiting.append(bool(info.waiting))
-        log.wbc_ok.append(info.wbc.ok)
+        log.ticks.append(
+            t=truth.t,
+            q=truth.q,
+            index=info.index,
+            q_d=info.q_d,
+            # The base's reference is the plan's sample (or, while settling, the blend onto it).
+            base_error=_base_error(info.q_d, truth.q),
+            stance=info.stance,
+            touching=observation.contact,
+            waiting=bool(info.waiting),
+            wbc_ok=info.wbc.ok,
+        )
         if tick % self.config.clearance_every_ms == 0:
-            log.clearance_t.append(truth.t)
-            log.clearance_m.append(self.scene.clearance())
+            log.clearance.append(clearance_t=truth.t, clearance_m=self.scene.clearance())
         if self.progress is not None and tick % 100 == 0:
             plan = self.tracker.plan
             elapsed = self.tracker.index * plan.dt + self._held * self._dt_s
@@ -195,14 +211,16 @@ class _TransitionScorer:
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
         log, tracker = self.log, self.tracker
-        log.torque_ratio.append(float(np.max(np.abs(plant.actuator_force) / plant.effort_limit)))
         pairs = unplanned_contacts(plant)
-        log.unplanned.append(bool(pairs))
+        log.ticks.amend(
+            torque_ratio=float(np.max(np.abs(plant.actuator_force) / plant.effort_limit)),
+            unplanned=bool(pairs),
+        )
         for pair in pairs:
             self.unplanned_pairs.setdefault("/".join(pair), float(plant.data.time))
-        error = log.base_error[-1][0]
+        error = log.ticks["base_error"][-1, 0]
         if error > self.config.abort_base_error_m:
-            self.aborted = f"base {error:.3f} m from the plan at t={log.t[-1]:.3f} s"
+            self.aborted = f"base {error:.3f} m from the plan at t={log.ticks['t'][-1]:.3f} s"
         elif tracker.timed_out:
             self.aborted = f"no touch-down of {tracker.timed_out} within max_wait_s"
         if self.aborted:
@@ -223,6 +241,7 @@ class TransitionRun:
     log: TransitionLog
     plan: TransitionPlan
     tracker: PlanTracker
+    estimation: EstimationScorer
     aborted: str = ""
     unplanned_pairs: dict[str, float] = field(default_factory=dict)
     final_tray_feet: list[str] = field(default_factory=list)
@@ -256,15 +275,18 @@ def run_transition(
     if video is not None:
         scene.see_through_upper_tray()
         recorder = Recorder(plant.model, video, fps=config.output.fps, camera="side")
+    log = RunLog(plant, track_ticks(plan, config, plant.config.control_dt_s))
     try:
-        run = track(plant, scene, plan, config, recorder, progress)
+        run = track(plant, scene, plan, config, recorder, progress, run_log=log)
     finally:
         if recorder is not None:
             recorder.close()
     figures: tuple[Path, ...] = ()
     if out_dir is not None:
         plot_fig6(run, RobotModel(), out_dir / "fig6.png")
-        figures = (out_dir / "fig6.png",)
+        run.estimation.plot(out_dir / "estimation.png")
+        figures = (out_dir / "fig6.png", out_dir / "estimation.png")
+        log.save(out_dir, column=column, experiment="transition")
     success = bool(run.metrics["success"])
     reason = "" if success else transition_failure(run)
     return RunResult("transition", success, run.metrics, figures, video, reason, run)
@@ -318,31 +340,40 @@ def track(
     config: TransitionRunConfig,
     recorder: Recorder | None = None,
     progress: bool = False,
+    sensing: Sensing | None = None,
+    estimation: EstimationScorer | None = None,
+    run_log: RunLog | None = None,
 ) -> TransitionRun:
     """Track ``plan`` from the plant's current state, then hold its end for ``hold_s``; the
-    result carries the log and :func:`transition_metrics`."""
+    result carries the log and :func:`transition_metrics`. ``sensing`` (default:
+    ``config.sensing``'s, started at the plant's pose) is what the robot observes and
+    ``estimation`` scores it; a longer mission hands both on from stage to stage, and its
+    ``run_log`` (the replay) too."""
     from tqdm import tqdm
 
     robot = RobotModel()
     tracker = PlanTracker(robot, plan, config.tracking)
     dt = plant.config.control_dt_s
-    budget = plan.duration_s + config.tracking.settle_s + 4 * config.tracking.max_wait_s
+    ticks = track_ticks(plan, config, dt)
     bar = tqdm(
         total=round(plan.duration_s + config.hold_s, 1),
         unit="sim s",
         disable=not progress,
         bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s",
     )
-    scorer = _TransitionScorer(scene, tracker, config, dt, bar)
-    sensing = IdealSensing(plant, config.touch_tolerance_m)
+    scorer = _TransitionScorer(scene, tracker, config, dt, bar, ticks)
+    if sensing is None:
+        sensing = make_sensing(config.sensing, plant, config.manway.manway(), robot=robot)
+    if estimation is None:
+        estimation = EstimationScorer(sensing, ticks)
     clipped = plant.clipped_ticks
     try:
         loop = simulate(
             plant,
             tracker,
             sensing,
-            int(round((budget + config.hold_s) / dt)),
-            hooks=(scorer,),
+            ticks,
+            hooks=(scorer, estimation, *((run_log,) if run_log else ())),
             recorder=recorder,
         )
     finally:
@@ -353,6 +384,7 @@ def track(
         log=scorer.log,
         plan=plan,
         tracker=tracker,
+        estimation=estimation,
         aborted=scorer.aborted,
         unplanned_pairs=scorer.unplanned_pairs,
     )
@@ -363,7 +395,15 @@ def track(
         "plant": plant.clipped_ticks - clipped,
         "integrator": tracker.integrator.clipped_ticks,
     }
+    run.metrics.update(estimation.metrics(dt))
     return run
+
+
+def track_ticks(plan: TransitionPlan, config: TransitionRunConfig, dt_s: float) -> int:
+    """The tick budget of tracking ``plan``: the plan, the settle, four waits at most, the
+    hold."""
+    t = config.tracking
+    return int(round((plan.duration_s + t.settle_s + 4 * t.max_wait_s + config.hold_s) / dt_s))
 
 
 def _base_error(q_ref: np.ndarray, q: np.ndarray) -> tuple[float, float]:
@@ -433,5 +473,5 @@ def transition_metrics(
         "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,
         "plan_duration_s": plan.duration_s,
         "wall_time_s": result.loop.wall_s,
-        **deadline_metrics(result.loop.policy_s),
+        **deadline_metrics(result.loop.tick_s),
     }

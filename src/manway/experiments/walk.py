@@ -21,16 +21,19 @@ from manway.controller import (  # noqa: E402
     TickInfo,
     WalkingPolicy,  # noqa: E402
 )
+from manway.experiments.estimation_score import EstimationScorer  # noqa: E402
 from manway.experiments.result import RunResult, deadline_metrics  # noqa: E402
 from manway.experiments.specs import OutputConfig  # noqa: E402
-from manway.locomotion import Command  # noqa: E402
+from manway.locomotion import Command, TouchdownRecord  # noqa: E402
 from manway.robot import FEET, STANDING_HEIGHT_M, RobotModel  # noqa: E402
 from manway.robot.conventions import base_rotation, yaw_of  # noqa: E402
 from manway.sim.ground_truth import feet_touching  # noqa: E402
 from manway.sim.loop import FallMonitor, LoopResult, Stop, simulate  # noqa: E402
 from manway.sim.plant import MuJoCoPlant, PlantConfig  # noqa: E402
 from manway.sim.render import Recorder  # noqa: E402
-from manway.sim.sensing import IdealSensing  # noqa: E402
+from manway.sim.run_log import RunLog  # noqa: E402
+from manway.sim.tick_records import TickRecords  # noqa: E402
+from manway.sim.sensing import SensingConfig, make_sensing  # noqa: E402
 from manway.types import Observation  # noqa: E402
 from manway.validation import choice, in_range  # noqa: E402
 from manway.world import ColumnConfig, TrayConfig  # noqa: E402
@@ -62,6 +65,7 @@ class WalkConfig:
     wz_radps: float = 0.0
     duration_s: float = 10.0
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:
@@ -114,12 +118,13 @@ def walk_metrics(log: WalkLog, loop: LoopResult, settle_s: float = 1.0) -> dict[
         "fall_reason": loop.fall_reason,
         "mean_velocity_body": np.mean(v_body, axis=0).tolist(),
         "qp_failures": int(np.sum(~a["wbc_ok"])),
-        **deadline_metrics(loop.policy_s),
+        **deadline_metrics(loop.tick_s),
         "wbc_tick_p99_ms": float(np.percentile(1e3 * a["wbc_s"], 99)),
         "real_time_factor": sim_s / loop.wall_s,
         "sim_duration_s": sim_s,
         "wall_time_s": loop.wall_s,
         "torque_clipped_ticks": log.torque_clipped_ticks,
+        **(log.estimation.metrics(_TICK_S) if log.estimation is not None else {}),
     }
 
 
@@ -153,52 +158,60 @@ class WalkLog:
     """The loop's hook for a walk: per-tick records of the simulated robot (ground truth) and
     of what the controller decided."""
 
-    _NAMES = (
-        "t",
-        "q",
-        "v",
-        "command",
-        "gait",
-        "phase",
-        "planned_contact",
-        "actual_contact",
-        "foot_position",
-        "wbc_ok",
-        "tau",
-        "tick_s",
-        "wbc_s",
-    )
-
-    def __init__(self, robot: RobotModel) -> None:
+    def __init__(self, robot: RobotModel, capacity: int = 4096) -> None:
         self.robot = robot
-        self.records: dict[str, list[Any]] = {name: [] for name in self._NAMES}
+        #: One row per tick, in columns preallocated for the walk (gait and phase as text).
+        self.records = TickRecords(
+            {
+                "t": ((), float),
+                "q": ((robot.nq,), float),
+                "v": ((robot.nv,), float),
+                "command": ((4,), float),
+                "gait": ((), "U16"),
+                "phase": ((), "U32"),
+                "planned_contact": ((4,), bool),
+                "actual_contact": ((4,), bool),
+                "foot_position": ((4, 3), float),
+                "wbc_ok": ((), bool),
+                "tau": ((robot.nv - 6,), float),  # the actuated joints
+                "tick_s": ((), float),
+                "wbc_s": ((), float),
+            },
+            capacity,
+        )
         #: Ticks on which the plant or the integrator clipped a torque to its limit.
         self.torque_clipped_ticks = {"plant": 0, "integrator": 0}
+        #: How well the robot knew its state, and the replay (set by :func:`simulate_walk`).
+        self.estimation: EstimationScorer | None = None
+        self.replay: RunLog | None = None
+        self.touchdowns: list[TouchdownRecord] = []
 
     def before_step(
         self, tick: int, observation: Observation, info: TickInfo, plant: MuJoCoPlant
     ) -> None:
-        truth, r, c = plant.state(), self.records, info.command
-        r["t"].append(truth.t)
-        r["q"].append(truth.q)
-        r["v"].append(truth.v)
-        r["command"].append((c.height, c.vx, c.vy, c.wz))
-        r["gait"].append(info.reference.gait)
-        r["phase"].append(info.reference.phase)
-        r["planned_contact"].append(info.reference.in_contact)
-        r["actual_contact"].append(feet_touching(plant))
-        r["foot_position"].append(self.robot.foot_positions(truth.q))
-        r["wbc_ok"].append(info.wbc.ok)
-        r["tau"].append(info.wbc.tau)
-        r["tick_s"].append(info.tick_s)
-        r["wbc_s"].append(info.wbc_s)
+        truth, c, ref = plant.state(), info.command, info.reference
+        self.records.append(
+            t=truth.t,
+            q=truth.q,
+            v=truth.v,
+            command=(c.height, c.vx, c.vy, c.wz),
+            gait=ref.gait,
+            phase=ref.phase,
+            planned_contact=ref.in_contact,
+            actual_contact=feet_touching(plant),
+            foot_position=self.robot.foot_positions(truth.q),
+            wbc_ok=info.wbc.ok,
+            tau=info.wbc.tau,
+            tick_s=info.tick_s,
+            wbc_s=info.wbc_s,
+        )
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
         return None
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every per-tick record as an array (strings as unicode arrays)."""
-        return {name: np.asarray(values) for name, values in self.records.items()}
+        return self.records.arrays()
 
 
 def simulate_walk(
@@ -216,7 +229,12 @@ def simulate_walk(
     # The selector's input: positive keeps the trot, negative asks for the crawl.
     h_gait = 1.0 if config.gait == "trot" else -1.0
     policy = WalkingPolicy(Controller(robot, config.controller), ConstantCommand(command), h_gait)
-    log = WalkLog(robot)
+    ticks = max(1, int(round(config.duration_s / plant.config.control_dt_s)))
+    log = WalkLog(robot, ticks)
+    # An open tray has no manway to fix the position on: odometry alone.
+    sensing = make_sensing(config.sensing, plant, robot=robot)
+    log.estimation = EstimationScorer(sensing, ticks)
+    log.replay = RunLog(plant, ticks)
     clipped = plant.clipped_ticks
     recorder = (
         Recorder(plant.model, recorder_path, fps=config.output.fps) if recorder_path else None
@@ -225,14 +243,15 @@ def simulate_walk(
         loop = simulate(
             plant,
             policy,
-            IdealSensing(plant),
-            max(1, int(round(config.duration_s / plant.config.control_dt_s))),
-            hooks=(FallMonitor(), log),
+            sensing,
+            ticks,
+            hooks=(FallMonitor(), log, log.estimation, log.replay),
             recorder=recorder,
         )
     finally:
         if recorder is not None:
             recorder.close()
+    log.touchdowns = policy.controller.locomotion.touchdowns
     log.torque_clipped_ticks = {
         "plant": plant.clipped_ticks - clipped,
         "integrator": policy.controller.impedance.clipped_ticks,
@@ -251,6 +270,11 @@ def run_walk(config: WalkConfig, out_dir: Path | None = None, progress: bool = F
     if out_dir is not None:
         plot_walk(log, config, out_dir / "walk.png")
         figures = (out_dir / "walk.png",)
+        if log.estimation is not None:
+            log.estimation.plot(out_dir / "estimation.png")
+            figures += (out_dir / "estimation.png",)
+        if log.replay is not None:
+            log.replay.save(out_dir, touchdowns=log.touchdowns, experiment="walk")
     failure = metrics["failure_reason"]
     reason = "" if failure is None else f"{failure['code']}: {failure['detail']}"
     return RunResult("walk", metrics["success"], metrics, figures, video, reason, (log, loop))

@@ -13,7 +13,16 @@ from manway.robot.names import CONTACT_POINTS, FEET, ROLLER
 from manway.sim.plant import MuJoCoPlant
 from manway.world import ColumnConfig, robot_body_ids
 
-__all__ = ["SceneTruth", "bodies_touching_world", "feet_touching", "unplanned_contacts"]
+__all__ = [
+    "SceneTruth",
+    "bodies_touching_world",
+    "contact_point_forces",
+    "feet_touching",
+    "unplanned_contacts",
+]
+
+#: The contact points' bodies, CONTACT_POINTS order.
+_CONTACT_BODIES = tuple(c if c == ROLLER else f"{c}_foot" for c in CONTACT_POINTS)
 
 
 def feet_touching(plant: MuJoCoPlant) -> np.ndarray:
@@ -31,6 +40,19 @@ def bodies_touching_world(plant: MuJoCoPlant, bodies: Sequence[str]) -> np.ndarr
         elif c.body2 == "world" and c.body1 in names:
             touching[names[c.body1]] = True
     return touching
+
+
+def contact_point_forces(plant: MuJoCoPlant) -> np.ndarray:
+    """(5,) the normal force the world exerts on each contact point now, N, CONTACT_POINTS
+    order (0: not touching)."""
+    force = np.zeros(len(_CONTACT_BODIES))
+    index = {name: i for i, name in enumerate(_CONTACT_BODIES)}
+    for c in plant.contacts():
+        body = c.body2 if c.body1 == "world" else c.body1 if c.body2 == "world" else ""
+        i = index.get(body)
+        if i is not None:
+            force[i] += abs(float(c.force_world @ c.normal_world))
+    return force
 
 
 def unplanned_contacts(plant: MuJoCoPlant) -> list[tuple[str, str]]:

@@ -2,9 +2,12 @@
 
 Every experiment runs through :func:`simulate`. Per tick:
 
-1. ``observation = sensing.observe(plant)``: what the policy may know (the slot where sensors
-   and a state estimator go; :class:`~manway.sim.sensing.IdealSensing` reads the simulator);
-2. ``motor, info = policy.step(observation)``, timed;
+1. ``observation = sensing.observe(plant)``: what the policy may know (the A1's simulated
+   sensors, the contact detector and the state estimator by default,
+   :class:`~manway.sim.sensing.EstimatedSensing`; :class:`~manway.sim.sensing.IdealSensing`
+   reads the simulator); its cost to the robot (``sensing.compute_s``) is recorded;
+2. ``motor, info = policy.step(observation)``, timed; then the policy's planned contacts go
+   to ``sensing.set_plan`` (the contact detector's prior for the next tick);
 3. every hook's ``before_step``: scorers read ground truth here (never the policy);
 4. the recorder captures a frame when one is due;
 5. ``plant.step(motor)``: the only call of it in the package;
@@ -42,6 +45,11 @@ class Policy(Protocol):
     """Anything that turns an observation into a motor command: the walking controller with its
     command source, the transition plan tracker."""
 
+    @property
+    def planned_contact(self) -> np.ndarray | None:
+        """The contact set (5,) bool, CONTACT_POINTS order, its schedule plans for the tick it
+        last stepped (None: no schedule)."""
+
     def step(self, observation: Observation) -> tuple[MotorCommand, Any]: ...
 
 
@@ -71,12 +79,20 @@ class LoopHook(Protocol):
 @dataclass(frozen=True)
 class LoopResult:
     """ticks: ticks run; stop: why it ended early (None: the budget ran out);
-    policy_s: (ticks,) wall time of each policy step, s; wall_s: the whole loop, s."""
+    policy_s: (ticks,) wall time of each policy step, s; sensing_s: (ticks,) what the
+    observation each step acted on cost the robot (contact detection, estimator; not the
+    sensors' simulation), s; wall_s: the whole loop, s."""
 
     ticks: int
     stop: Stop | None
     policy_s: np.ndarray
     wall_s: float
+    sensing_s: np.ndarray
+
+    @property
+    def tick_s(self) -> np.ndarray:
+        """(ticks,) what the robot computes each tick: its observation and its policy step, s."""
+        return self.policy_s + self.sensing_s
 
     @property
     def fell(self) -> bool:
@@ -139,15 +155,19 @@ def simulate(
     recorder: Recorder | None = None,
 ) -> LoopResult:
     """Run the loop for at most ``max_ticks`` control ticks (see the module docstring)."""
+    clock = time.perf_counter
     policy_s = np.empty(max_ticks)
+    sensing_s = np.empty(max_ticks)
     stop: Stop | None = None
     ticks = 0
-    wall_start = time.perf_counter()
+    wall_start = clock()
     observation = sensing.observe(plant)
+    sensing_s[0] = sensing.compute_s
     for tick in range(max_ticks):
-        start = time.perf_counter()
+        start = clock()
         motor, info = policy.step(observation)
-        policy_s[tick] = time.perf_counter() - start
+        sensing.set_plan(policy.planned_contact)
+        policy_s[tick] = clock() - start
         for hook in hooks:
             hook.before_step(tick, observation, info, plant)
         if recorder is not None:
@@ -161,6 +181,12 @@ def simulate(
         if stop is not None:
             break
         observation = sensing.observe(plant)
+        if tick + 1 < max_ticks:
+            sensing_s[tick + 1] = sensing.compute_s
     return LoopResult(
-        ticks=ticks, stop=stop, policy_s=policy_s[:ticks], wall_s=time.perf_counter() - wall_start
+        ticks=ticks,
+        stop=stop,
+        policy_s=policy_s[:ticks],
+        wall_s=clock() - wall_start,
+        sensing_s=sensing_s[:ticks],
     )

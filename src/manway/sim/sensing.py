@@ -8,34 +8,115 @@ contact detector and the state estimator in the same :class:`Sensing` slot.
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import mujoco
 import numpy as np
 
 from manway.estimation import (
+    ContactConfig,
     ContactDetector,
     Estimate,
+    EstimatorConfig,
     ManwayFix,
+    ManwayFixConfig,
     StateEstimator,
     fuse_manway_fix,
 )
+from manway.geometry import Manway
+from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET
 from manway.sim.ground_truth import bodies_touching_world
 from manway.sim.plant import MuJoCoPlant
-from manway.sim.sensors import A1Sensors
+from manway.sim.sensors import A1Sensors, SensorConfig
 from manway.types import Observation
-from manway.validation import positive
+from manway.validation import boolean, choice, positive
 
-__all__ = ["EstimatedSensing", "IdealSensing", "Observation", "Sensing"]
+__all__ = [
+    "EstimatedSensing",
+    "IdealSensing",
+    "Observation",
+    "Sensing",
+    "SensingConfig",
+    "make_sensing",
+]
+
+#: The sensing modes: the robot's own sensors and estimator, or the simulator's exact state.
+MODES = ("estimated", "ideal")
 
 _DOWN = np.array([0.0, 0.0, -1.0])
 
 
+@dataclass(frozen=True)
+class SensingConfig:
+    """The ``[sensing]`` table of every experiment (docs/estimation.md).
+
+    mode: ``"estimated"`` (the default: the A1's simulated sensors, the contact detector and
+    the state estimator) or ``"ideal"`` (the simulator's exact state and contacts: the ablation).
+    manway_fix: fuse the simulated fix of the manway's pose (``fix``); without it the position
+    is odometry alone. The rest configures each part; ``touch_tolerance_m`` is the ideal
+    contact test's.
+    """
+
+    mode: str = "estimated"
+    manway_fix: bool = True
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    fix: ManwayFixConfig = field(default_factory=ManwayFixConfig)
+    touch_tolerance_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        choice("sensing.mode", self.mode, MODES)
+        boolean("sensing.manway_fix", self.manway_fix)
+        positive("sensing.touch_tolerance_m", self.touch_tolerance_m)
+
+
 class Sensing(Protocol):
-    """Turns the plant's outputs into an :class:`Observation`."""
+    """Turns the plant's outputs into an :class:`Observation`; :meth:`set_plan` hands it the
+    policy's planned contact set, (5,) bool CONTACT_POINTS order (None: no schedule), each
+    tick, for the contact detector's prior. ``compute_s``: the wall time the last observation
+    cost the robot (its estimator and detector, s), apart from the sensors' simulation."""
+
+    compute_s: float
 
     def observe(self, plant: MuJoCoPlant) -> Observation: ...
+
+    def set_plan(self, planned: np.ndarray | None) -> None: ...
+
+
+def make_sensing(
+    config: SensingConfig,
+    plant: MuJoCoPlant,
+    manway: Manway | None = None,
+    tray_z_m: float = 0.0,
+    robot: RobotModel | None = None,
+) -> IdealSensing | EstimatedSensing:
+    """The loop's sensing for ``config``, on ``plant`` at its current (start) pose. The map:
+    ``manway`` (on the tray at ``tray_z_m``) is what the fix is matched to (None or
+    ``manway_fix = false``: no fix), and the plant's column gives the trays' surfaces, which
+    the estimator holds the stance feet to."""
+    if config.mode == "ideal":
+        return IdealSensing(plant, config.touch_tolerance_m)
+    robot = RobotModel() if robot is None else robot
+    fix = (
+        ManwayFix(manway, tray_z_m, config.fix)
+        if manway is not None and config.manway_fix
+        else None
+    )
+    estimator = StateEstimator(robot, config.estimator)
+    column = plant.column
+    estimator.set_ground(np.array([column.tray_top_z(k) for k in range(len(column.trays))]))
+    return EstimatedSensing(
+        plant,
+        A1Sensors(plant, config.sensors),
+        estimator,
+        ContactDetector(robot, config.contact),
+        fix,
+        tray_z_m,
+    )
 
 
 class IdealSensing:
@@ -49,6 +130,8 @@ class IdealSensing:
 
     def __init__(self, plant: MuJoCoPlant, touch_tolerance_m: float = 0.002) -> None:
         self.touch_tolerance_m = positive("touch_tolerance_m", touch_tolerance_m)
+        #: The oracle costs the robot nothing: the simulator does its work.
+        self.compute_s = 0.0
         m = plant.model
         self._bodies = [c if c == "roller" else f"{c}_foot" for c in CONTACT_POINTS]
         self._geoms = [m.geom(name).id for name in self._bodies]
@@ -57,6 +140,9 @@ class IdealSensing:
 
     def observe(self, plant: MuJoCoPlant) -> Observation:
         return Observation(state=plant.state(), contact=self._touching(plant))
+
+    def set_plan(self, planned: np.ndarray | None) -> None:
+        """The exact contacts need no prior."""
 
     def _touching(self, plant: MuJoCoPlant) -> np.ndarray:
         out = bodies_touching_world(plant, self._bodies)
@@ -105,17 +191,24 @@ class EstimatedSensing:
         if fix is not None:
             fix.reset()
         self.estimate: Estimate | None = None
+        self.compute_s = 0.0
 
     def set_plan(self, planned: np.ndarray | None) -> None:
         """The schedule's planned contacts (5,) bool, or None when there is no schedule."""
         self._planned = None if planned is None else np.asarray(planned, dtype=bool)
 
     def observe(self, plant: MuJoCoPlant) -> Observation:
+        # The sensors and the fix are the simulation's; what follows them is the robot's work.
         low = self.sensors.read(plant)
-        if self.fix is not None:
-            reading = self.fix.read(plant)
-            if reading is not None:
-                fuse_manway_fix(self.estimator, reading, self.fix.manway, self.tray_z_m)
+        reading = self.fix.read(plant) if self.fix is not None else None
+        start = time.perf_counter()
+        if reading is not None and self.fix is not None:
+            fuse_manway_fix(self.estimator, reading, self.fix.manway, self.tray_z_m)
         contact = self.detector.update(low, self.estimator.attitude.rotation, self._planned)
         self.estimate = self.estimator.update(low, self.detector.probability[: len(FEET)])
-        return Observation(state=self.estimator.state, contact=contact)
+        self.compute_s = time.perf_counter() - start
+        return Observation(
+            state=self.estimator.state,
+            contact=contact,
+            position_std_m=self.estimator.position_std_m,
+        )

@@ -188,6 +188,13 @@ class PlanTracker:
         self.wbc.reset()
         self.integrator.reset()
 
+    @property
+    def planned_contact(self) -> np.ndarray:
+        """The contacts the plan expects now, (5,) bool, CONTACT_POINTS order: those held and
+        those its next sample sets down (the clock waits for them, so they are due)."""
+        nxt = min(self.index + 1, self.plan.t.size - 1)
+        return self._stance | self.plan.active[nxt]
+
     # ------------------------------------------------------------------------------ tick
     def step(self, observation: Observation) -> tuple[MotorCommand, TrackerTick]:
         """One tick on the observed state; ``observation.contact`` (5,) bool, CONTACT_POINTS
