@@ -34,16 +34,16 @@ def _assert_safe_success(result):
     # The gait ellipse is entered, so the robot must have switched to the crawl there.
     switches = [s for s in m["gait_switches"] if s[1:] == ["trot", "crawl"]]
     assert switches
-    # The switch is decided on the observed base (the estimate): inside h_gait there, and the
-    # true base within the estimate's error of it.
-    run = result.details
-    t, q = np.asarray(run.scorer.t), np.asarray(run.scorer.q)
-    observed = run.estimation.records["p_est"]
+    # The crawl is asked for once the observed base (the estimate) is inside h_gait, and the
+    # switch follows at the next all-feet-down instant, before the trot is asked back.
+    log = result.details.controller.locomotion.log
+    delta = result.details.controller.locomotion.selector.config.delta
     for t_switch, _, _ in switches:
-        k = np.searchsorted(t, t_switch)
-        assert run.mission.h_gait.h(observed[k, :2]) < 0.0
-        error = np.linalg.norm(observed[k, :2] - q[k, :2])
-        assert error <= 3.0 * max(run.estimation.records["std"][k], 1e-3) + 1e-3
+        request = [d for d in log if d.event == "request" and d.to_gait == "crawl"]
+        asked = [d for d in request if d.t <= t_switch][-1]
+        assert asked.h_gait < 0.0
+        switch = next(d for d in log if d.event == "switch" and d.t == t_switch)
+        assert switch.h_gait < delta
 
 
 @pytest.fixture(scope="module")

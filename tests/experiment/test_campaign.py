@@ -7,11 +7,13 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from manway.cli import main
 from manway.errors import ConfigError
+from manway.experiments.approach import enforced_barrier
 from manway.experiments.campaign import draw_scenario, load_campaign, replay, run_campaign
 from manway.experiments.campaign_report import h_path_key, wilson_interval
 from manway.geometry import TRAY_SPACING_M
@@ -61,12 +63,15 @@ def test_draws_stay_in_their_ranges_and_reach_the_experiment_config():
 
 
 def test_an_invalid_draw_is_drawn_again_and_counted():
-    """Starts up to 0.3 m ahead put a foot over the manway in some draws: those are redrawn,
-    the same way every time, and every final scenario starts on the tray."""
-    campaign = load_campaign(CAMPAIGN, ["geometry.start_x_m=[0.0, 0.3]"])
+    """Starts up to 0.1 m ahead are inside the filter's ellipse (h_path grown by its margins)
+    in some draws: those are redrawn, the same way every time, and every final scenario starts
+    outside it."""
+    campaign = load_campaign(CAMPAIGN, ["geometry.start_x_m=[-0.1, 0.1]"])
     scenarios = [draw_scenario(campaign, k) for k in range(6)]
     assert sum(s.redraws for s in scenarios) > 0
     assert [s.redraws for s in scenarios] == [draw_scenario(campaign, k).redraws for k in range(6)]
+    for s in scenarios:
+        assert enforced_barrier(s.config).h(np.asarray(s.config.start.position_m)) >= 0.0
 
 
 def test_a_campaign_whose_draws_all_fail_is_refused():

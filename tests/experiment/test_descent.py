@@ -50,7 +50,12 @@ def test_approach_gather_descend_and_climb_back(tmp_path):
     assert c["f1"] >= 0.97 and c["touchdown_delay_p95_ms"] <= 15.0
     # The replay holds the whole mission, every stage named.
     replay = load_replay(out)
-    assert [name for _, name in replay.meta["stages"]] == ["approach", "gather", "descent", "ascent"]
+    assert [name for _, name in replay.meta["stages"]] == [
+        "approach",
+        "gather",
+        "descent",
+        "ascent",
+    ]
     simulated = (
         approach["sim_duration_s"]
         + gather["duration_s"]

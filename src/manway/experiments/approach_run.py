@@ -59,7 +59,12 @@ class _ApproachScorer:
         #: Per tick: time (s), the true q, the gait running ("crawl" or "trot") and whether
         #: the whole-body QP solved.
         self.records = TickRecords(
-            {"t": ((), float), "q": ((robot.nq,), float), "crawl": ((), bool), "wbc_ok": ((), bool)},
+            {
+                "t": ((), float),
+                "q": ((robot.nq,), float),
+                "crawl": ((), bool),
+                "wbc_ok": ((), bool),
+            },
             capacity,
         )
         self.touchdowns: list[tuple[float, str, np.ndarray]] = []

@@ -169,12 +169,14 @@ class SensingRangesConfig:
         if self.noise_scale[0] < 0.0:
             raise ConfigError(f"sensing.noise_scale[0] must be >= 0. Got {self.noise_scale}")
         low, high = self.latency_ticks
-        integer("sensing.latency_ticks[0]", low, minimum=0)
-        integer("sensing.latency_ticks[1]", high, minimum=0)
+        for i, ticks in enumerate((low, high)):
+            if not (float(ticks).is_integer() and ticks >= 0):
+                raise ConfigError(
+                    f"sensing.latency_ticks[{i}] must be a whole number of ticks >= 0. "
+                    f"Got {ticks!r}"
+                )
         if high > MAX_DELAY_TICKS:
-            raise ConfigError(
-                f"sensing.latency_ticks[1] must be <= {MAX_DELAY_TICKS}. Got {high}"
-            )
+            raise ConfigError(f"sensing.latency_ticks[1] must be <= {MAX_DELAY_TICKS}. Got {high}")
 
 
 #: SensorConfig's noise figures a campaign scales.

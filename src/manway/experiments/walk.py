@@ -32,8 +32,8 @@ from manway.sim.loop import FallMonitor, LoopResult, Stop, simulate  # noqa: E40
 from manway.sim.plant import MuJoCoPlant, PlantConfig  # noqa: E402
 from manway.sim.render import Recorder  # noqa: E402
 from manway.sim.run_log import RunLog  # noqa: E402
-from manway.sim.tick_records import TickRecords  # noqa: E402
 from manway.sim.sensing import SensingConfig, make_sensing  # noqa: E402
+from manway.sim.tick_records import TickRecords  # noqa: E402
 from manway.types import Observation  # noqa: E402
 from manway.validation import choice, in_range  # noqa: E402
 from manway.world import ColumnConfig, TrayConfig  # noqa: E402

@@ -49,8 +49,8 @@ from manway.locomotion.reference import (
 )
 from manway.locomotion.swing import SwingTrajectory
 from manway.locomotion.touchdown import (
-    TouchdownConfig,
     GroundSearch,
+    TouchdownConfig,
     early_stance,
     early_touchdown,
     late_stance,
