@@ -18,6 +18,7 @@ from manway.experiments.campaign import draw_scenario, load_campaign, replay, ru
 from manway.experiments.campaign_report import h_path_key, wilson_interval
 from manway.geometry import TRAY_SPACING_M
 from manway.sim.sensors import SensorConfig
+from manway.viewer import open_replay
 
 CAMPAIGN = Path(__file__).resolve().parents[2] / "experiments" / "campaign.toml"
 #: A run this short cannot reach the goal: the campaign's machinery is what is tested.
@@ -136,6 +137,9 @@ def test_a_tiny_campaign_runs_resumes_and_replays(tmp_path):
         )
         key = h_path_key(row)
         assert key is not None and row[key] == record[key]
+        # `manway view DIR --run K` opens the scenario's replay: its frames span the run.
+        recorded = open_replay(out, row["run"])
+        assert recorded.t_s[-1] == pytest.approx(record["sim_duration_s"], abs=0.05)
 
     # Resume: only the run whose record is missing or not done is computed again.
     kept = out / "runs" / "0" / "metrics.json"

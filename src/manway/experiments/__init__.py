@@ -27,6 +27,7 @@ from manway.experiments.descent import DescentConfig, run_descent
 from manway.experiments.result import RunResult, write_json
 from manway.experiments.transition import TransitionRunConfig, run_transition
 from manway.experiments.walk import WalkConfig, run_walk
+from manway.sim.run_log import REPLAY_FILE
 
 __all__ = [
     "EXPERIMENTS",
@@ -67,7 +68,16 @@ def load_experiment(path: Path | str, overrides: list[str] | tuple[str, ...] = (
 
 
 #: The files a run writes into its output directory (and so clears before it starts).
-OUTPUTS = ("metrics.json", "fig8.png", "fig6.png", "fig6_up.png", "walk.png", "run.mp4")
+OUTPUTS = (
+    "metrics.json",
+    "fig8.png",
+    "fig6.png",
+    "fig6_up.png",
+    "walk.png",
+    "estimation.png",
+    REPLAY_FILE,
+    "run.mp4",
+)
 
 
 def prepare_out_dir(out_dir: Path) -> None:

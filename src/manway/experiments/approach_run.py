@@ -330,15 +330,20 @@ def approach_verdict(metrics: dict[str, Any], mission: MissionConfig) -> dict[st
 
 
 def run_approach(
-    config: ApproachConfig, out_dir: Path | None = None, progress: bool = False
+    config: ApproachConfig,
+    out_dir: Path | None = None,
+    progress: bool = False,
+    plant: MuJoCoPlant | None = None,
 ) -> RunResult:
-    """The experiment on its own: simulate; with ``out_dir``, write metrics.json, fig8.png and
-    run.mp4."""
+    """The experiment on its own: simulate; with ``out_dir``, write metrics.json, fig8.png,
+    estimation.png, replay.npz and run.mp4. ``plant`` (default: the nominal one on
+    :func:`approach_column`) is where it runs: a campaign passes a perturbed one."""
     from tqdm import tqdm
 
     from manway.experiments.figures import plot_fig8
 
-    plant = MuJoCoPlant(column=approach_column(config))
+    if plant is None:
+        plant = MuJoCoPlant(column=approach_column(config))
     plant.reset()
     video = out_dir / "run.mp4" if out_dir is not None and config.output.video else None
     recorder = Recorder(plant.model, video, fps=config.output.fps) if video else None

@@ -13,11 +13,10 @@ import numpy as np
 from manway.errors import ConfigError
 from manway.experiments import run
 from manway.experiments.approach import ApproachConfig
-from manway.experiments.approach_run import simulate_approach
+from manway.experiments.approach_run import run_approach
 from manway.experiments.result import RunResult
 from manway.geometry import Manway
 from manway.sim.physics import DisturbedPlant, PhysicsConfig, Push, apply_physics
-from manway.sim.render import Recorder
 from manway.world import build_scene, manway_column
 
 __all__ = ["KINDS", "PlantPerturbation", "foothold_clearance_m", "run_perturbed"]
@@ -54,8 +53,6 @@ def _approach(
 ) -> RunResult:
     """Experiment 2 on a perturbed plant: the column at the scenario's spacing (only the lower
     tray moves), the physics applied to the compiled scene, the pushes in the plant."""
-    from manway.experiments.figures import plot_fig8
-
     manway = config.manway.manway()
     column = manway_column(
         manway, config.start.position_m, config.start.yaw_rad, spacing_m=perturbation.spacing_m
@@ -63,24 +60,15 @@ def _approach(
     model = build_scene(column)
     apply_physics(model, perturbation.physics)
     plant = DisturbedPlant(model, column, pushes=perturbation.pushes)
-    video = out_dir / "run.mp4" if out_dir is not None and config.output.video else None
-    recorder = Recorder(plant.model, video, fps=config.output.fps) if video else None
-    try:
-        approach = simulate_approach(config, plant, recorder)
-    finally:
-        if recorder is not None:
-            recorder.close()
-    figures: tuple[Path, ...] = ()
-    if out_dir is not None:
-        plot_fig8(approach, out_dir / "fig8.png")
-        figures = (out_dir / "fig8.png",)
-    metrics = dict(approach.metrics)
+    result = run_approach(config, out_dir, progress, plant=plant)
+    approach = result.details
+    metrics = dict(result.metrics)
     feet = np.array([td[2][:2] for td in approach.scorer.touchdowns]).reshape(-1, 2)
     metrics["min_foothold_clearance_m"] = foothold_clearance_m(manway, feet)
     metrics["pushes_applied"] = len(plant.applied)
     success = bool(metrics["success"])
     reason = "" if success else _approach_reason(metrics)
-    return RunResult("approach", success, metrics, figures, video, reason, approach)
+    return RunResult("approach", success, metrics, result.figures, result.video, reason, approach)
 
 
 def _approach_reason(metrics: dict[str, Any]) -> str:
