@@ -35,13 +35,19 @@ from manway.experiments.campaign_report import (
     write_parquet,
     write_report,
 )
-from manway.experiments.campaign_run import KINDS, PlantPerturbation, run_perturbed
+from manway.experiments.campaign_run import (
+    APPROACH_PREFIX,
+    KINDS,
+    PlantPerturbation,
+    approach_of,
+    run_perturbed,
+)
 from manway.experiments.result import write_json
 from manway.geometry import TRAY_SPACING_M
 from manway.robot.description import MJCF_PATH
 from manway.sim.physics import PhysicsConfig, Push, apply_physics, robot_links
 from manway.sim.sensors import MAX_DELAY_TICKS
-from manway.validation import choice, finite, integer
+from manway.validation import choice, finite, integer, nonnegative
 
 __all__ = [
     "Campaign",
@@ -61,9 +67,10 @@ __all__ = [
 Range = tuple[float, float]
 
 
-def _check_ranges(table: str, config: Any) -> None:
-    """Every field of ``config`` is a [low, high] pair of finite numbers with low <= high."""
-    for name, (low, high) in vars(config).items():
+def _check_ranges(table: str, config: Any, scalars: tuple[str, ...] = ()) -> None:
+    """Every field of ``config`` but ``scalars`` is a [low, high] pair of finite numbers with
+    low <= high."""
+    for name, (low, high) in ((k, v) for k, v in vars(config).items() if k not in scalars):
         key = f"{table}.{name}"
         finite(f"{key}[0]", low)
         finite(f"{key}[1]", high)
@@ -96,7 +103,11 @@ class CampaignSetupConfig:
 class GeometryRangesConfig:
     """[low, high] of each geometry factor, drawn uniformly and independently: the manway's
     centre (world, m) and yaw (rad), the start's position (world, m) and heading (rad), and the
-    tray spacing's offset from the shipped 0.458 m (m)."""
+    tray spacing's offset from the shipped 0.458 m (m). ``tray_spacing_step_m`` (> 0) makes the
+    spacing discrete: its offset is a multiple of the step within the range, drawn uniformly,
+    as a column's trays come in a few standard spacings; each spacing needs its own transition
+    plans (solved once and cached, :mod:`manway.transition.library`). 0 draws it continuously.
+    """
 
     manway_center_x_m: Range = (0.45, 0.55)
     manway_center_y_m: Range = (-0.05, 0.05)
@@ -105,9 +116,26 @@ class GeometryRangesConfig:
     start_y_m: Range = (-0.05, 0.05)
     start_yaw_rad: Range = (-0.15, 0.15)
     tray_spacing_offset_m: Range = (0.0, 0.0)
+    tray_spacing_step_m: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_ranges("geometry", self)
+        _check_ranges("geometry", self, scalars=("tray_spacing_step_m",))
+        step = nonnegative("geometry.tray_spacing_step_m", self.tray_spacing_step_m)
+        object.__setattr__(self, "tray_spacing_step_m", step)
+        if step > 0.0 and not self.spacing_offsets_m():
+            low, high = self.tray_spacing_offset_m
+            raise ConfigError(
+                f"geometry.tray_spacing_offset_m = [{low}, {high}] holds no multiple of "
+                f"geometry.tray_spacing_step_m = {step}"
+            )
+
+    def spacing_offsets_m(self) -> tuple[float, ...]:
+        """The spacing offsets a discrete draw chooses from (m): the step's multiples in the
+        range (to a micrometre, so a range written in inches keeps its ends)."""
+        low, high = self.tray_spacing_offset_m
+        step = self.tray_spacing_step_m
+        first, last = math.ceil(low / step - 1e-6), math.floor(high / step + 1e-6)
+        return tuple(k * step for k in range(first, last + 1))
 
 
 @dataclass(frozen=True)
@@ -260,6 +288,13 @@ def _uniform(rng: np.random.Generator, bounds: Range) -> float:
     return float(rng.uniform(bounds[0], bounds[1]))
 
 
+def _spacing_offset(rng: np.random.Generator, g: GeometryRangesConfig) -> float:
+    if g.tray_spacing_step_m == 0.0:
+        return _uniform(rng, g.tray_spacing_offset_m)
+    offsets = g.spacing_offsets_m()
+    return offsets[int(rng.integers(len(offsets)))]
+
+
 def _draw_once(
     config: CampaignConfig, rng: np.random.Generator
 ) -> tuple[dict[str, float], PhysicsConfig, tuple[Push, ...]]:
@@ -272,7 +307,7 @@ def _draw_once(
         "start_x_m": _uniform(rng, g.start_x_m),
         "start_y_m": _uniform(rng, g.start_y_m),
         "start_yaw_rad": _uniform(rng, g.start_yaw_rad),
-        "tray_spacing_m": TRAY_SPACING_M + _uniform(rng, g.tray_spacing_offset_m),
+        "tray_spacing_m": TRAY_SPACING_M + _spacing_offset(rng, g),
         "foot_friction": _uniform(rng, p.foot_friction),
         "payload_kg": _uniform(rng, p.payload_kg),
     }
@@ -326,26 +361,28 @@ def _draw_once(
 def _sensing_overrides(config: Any, factors: dict[str, float]) -> tuple[str, ...]:
     """The drawn sensing as ``--set`` overrides on the scenario's config (its sensors' own
     figures, scaled)."""
-    sensors = config.sensing.sensors
+    kind = config.experiment
+    sensors = approach_of(config).sensing.sensors
     scale, seed = factors["sensing_noise_scale"], int(factors["sensing_seed"])
+    prefix = f"{APPROACH_PREFIX[kind]}sensing"
     return (
-        *(f"sensing.sensors.{name}={getattr(sensors, name) * scale!r}" for name in _SENSOR_NOISE),
-        f"sensing.sensors.delay_ticks={int(factors['sensing_latency_ticks'])}",
-        f"sensing.sensors.seed={seed}",
-        f"sensing.fix.seed={seed}",
+        *(f"{prefix}.sensors.{name}={getattr(sensors, name) * scale!r}" for name in _SENSOR_NOISE),
+        f"{prefix}.sensors.delay_ticks={int(factors['sensing_latency_ticks'])}",
+        f"{prefix}.sensors.seed={seed}",
+        f"{prefix}.fix.seed={seed}",
     )
 
 
-def _overrides(factors: dict[str, float], video: bool) -> tuple[str, ...]:
-    """The geometry as ``--set`` overrides on an approach experiment file (floats as repr:
+def _overrides(factors: dict[str, float], video: bool, kind: str) -> tuple[str, ...]:
+    """The geometry as ``--set`` overrides on an experiment file of ``kind`` (floats as repr:
     TOML reads them back exactly)."""
-    f = factors
+    f, prefix = factors, APPROACH_PREFIX[kind]
     return (
-        f"manway.center_m=[{f['manway_center_x_m']!r}, {f['manway_center_y_m']!r}]",
-        f"manway.yaw_rad={f['manway_yaw_rad']!r}",
-        f"start.position_m=[{f['start_x_m']!r}, {f['start_y_m']!r}]",
-        f"start.yaw_rad={f['start_yaw_rad']!r}",
-        f"output.video={'true' if video else 'false'}",
+        f"{prefix}manway.center_m=[{f['manway_center_x_m']!r}, {f['manway_center_y_m']!r}]",
+        f"{prefix}manway.yaw_rad={f['manway_yaw_rad']!r}",
+        f"{prefix}start.position_m=[{f['start_x_m']!r}, {f['start_y_m']!r}]",
+        f"{prefix}start.yaw_rad={f['start_yaw_rad']!r}",
+        f"{prefix}output.video={'true' if video else 'false'}",
     )
 
 
@@ -362,7 +399,7 @@ def draw_scenario(campaign: Campaign, k: int, video: bool = False) -> Scenario:
     schema = EXPERIMENTS[setup.kind].schema
     for redraws in range(setup.max_redraws + 1):
         factors, physics, pushes = _draw_once(campaign.config, rng)
-        overrides = (*setup.overrides, *_overrides(factors, video))
+        overrides = (*setup.overrides, *_overrides(factors, video, setup.kind))
         try:
             config: Any = from_dict(schema, apply_overrides(campaign.base, list(overrides)))
             overrides = (*overrides, *_sensing_overrides(config, factors))

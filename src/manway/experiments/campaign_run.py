@@ -3,7 +3,9 @@ pushes, through :func:`manway.experiments.run` (so its metrics.json is an ordina
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,16 +15,27 @@ import numpy as np
 from manway.errors import ConfigError
 from manway.experiments import run
 from manway.experiments.approach import ApproachConfig
-from manway.experiments.approach_run import run_approach
+from manway.experiments.approach_run import ApproachRun, run_approach
+from manway.experiments.descent import DescentConfig, run_descent
 from manway.experiments.result import RunResult
 from manway.geometry import Manway
 from manway.sim.physics import DisturbedPlant, PhysicsConfig, Push, apply_physics
 from manway.world import build_scene, manway_column
 
-__all__ = ["KINDS", "PlantPerturbation", "foothold_clearance_m", "run_perturbed"]
+__all__ = [
+    "APPROACH_PREFIX",
+    "KINDS",
+    "PlantPerturbation",
+    "approach_of",
+    "foothold_clearance_m",
+    "run_perturbed",
+]
 
 #: The experiment kinds a campaign can run: each runs on a plant the campaign perturbs.
-KINDS = ("approach",)
+KINDS = ("approach", "descent")
+#: Where a kind's file keeps its approach's tables (manway, start, sensing, output): the
+#: geometry and sensing draws are set under this prefix.
+APPROACH_PREFIX = {"approach": "", "descent": "approach."}
 
 
 @dataclass(frozen=True)
@@ -48,27 +61,55 @@ def foothold_clearance_m(manway: Manway, feet_xy_world: np.ndarray) -> float:
     return float(np.min(signed))
 
 
-def _approach(
-    config: ApproachConfig, out_dir: Path | None, progress: bool, perturbation: PlantPerturbation
-) -> RunResult:
-    """Experiment 2 on a perturbed plant: the column at the scenario's spacing (only the lower
-    tray moves), the physics applied to the compiled scene, the pushes in the plant."""
-    manway = config.manway.manway()
+def approach_of(config: Any) -> ApproachConfig:
+    """The approach a config of a kind in :data:`KINDS` walks (the main job's first stage)."""
+    return config if config.experiment == "approach" else config.approach
+
+
+def _perturbed_plant(approach: ApproachConfig, perturbation: PlantPerturbation) -> DisturbedPlant:
+    """The approach's column at the scenario's spacing (only the lower tray moves), the
+    physics applied to the compiled scene, the pushes in the plant."""
     column = manway_column(
-        manway, config.start.position_m, config.start.yaw_rad, spacing_m=perturbation.spacing_m
+        approach.manway.manway(),
+        approach.start.position_m,
+        approach.start.yaw_rad,
+        spacing_m=perturbation.spacing_m,
     )
     model = build_scene(column)
     apply_physics(model, perturbation.physics)
-    plant = DisturbedPlant(model, column, pushes=perturbation.pushes)
-    result = run_approach(config, out_dir, progress, plant=plant)
-    approach = result.details
+    return DisturbedPlant(model, column, pushes=perturbation.pushes)
+
+
+def _scored(
+    result: RunResult, approach: ApproachRun, manway: Manway, plant: DisturbedPlant
+) -> RunResult:
+    """The run with the campaign's own figures: the least clearance of the approach's
+    touchdowns to the manway, the pushes applied."""
     metrics = dict(result.metrics)
     feet = np.array([td[2][:2] for td in approach.scorer.touchdowns]).reshape(-1, 2)
     metrics["min_foothold_clearance_m"] = foothold_clearance_m(manway, feet)
     metrics["pushes_applied"] = len(plant.applied)
     success = bool(metrics["success"])
     reason = "" if success else _approach_reason(metrics)
-    return RunResult("approach", success, metrics, result.figures, result.video, reason, approach)
+    return dataclasses.replace(result, metrics=metrics, failure_reason=reason)
+
+
+def _approach(
+    config: ApproachConfig, out_dir: Path | None, progress: bool, perturbation: PlantPerturbation
+) -> RunResult:
+    """Experiment 2 on the perturbed plant."""
+    plant = _perturbed_plant(config, perturbation)
+    result = run_approach(config, out_dir, progress, plant=plant)
+    return _scored(result, result.details, config.manway.manway(), plant)
+
+
+def _descent(
+    config: DescentConfig, out_dir: Path | None, progress: bool, perturbation: PlantPerturbation
+) -> RunResult:
+    """The main job on the perturbed plant, with the transition plans of its spacing."""
+    plant = _perturbed_plant(config.approach, perturbation)
+    result = run_descent(config, out_dir, progress, plant=plant)
+    return _scored(result, result.details["approach"], config.approach.manway.manway(), plant)
 
 
 def _approach_reason(metrics: dict[str, Any]) -> str:
@@ -86,7 +127,7 @@ def _approach_reason(metrics: dict[str, Any]) -> str:
     return "did not reach the goal within mission.timeout_s"
 
 
-_RUNNERS = {"approach": _approach}
+_RUNNERS: dict[str, Callable[..., RunResult]] = {"approach": _approach, "descent": _descent}
 
 
 def run_perturbed(

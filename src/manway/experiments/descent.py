@@ -36,6 +36,7 @@ from manway.experiments.approach_run import approach_ticks, save_replay, simulat
 from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult
 from manway.experiments.transition import TransitionRunConfig, track, track_ticks
+from manway.geometry import TRAY_SPACING_M
 from manway.locomotion import Command, Crawl
 from manway.robot import FEET, RobotModel
 from manway.sim.ground_truth import SceneTruth
@@ -44,8 +45,9 @@ from manway.sim.plant import MuJoCoPlant, PlantConfig
 from manway.sim.render import Recorder
 from manway.sim.run_log import RunLog
 from manway.sim.sensing import Sensing
+from manway.transition.library import plan_for_spacing
 from manway.transition.placement import place_plan
-from manway.transition.plan_file import TransitionPlan, load_default_plan, load_plan
+from manway.transition.plan_file import TransitionPlan, load_plan
 from manway.types import Observation
 from manway.validation import in_range, positive
 
@@ -56,6 +58,7 @@ __all__ = [
     "descent_plan",
     "gather_metrics",
     "run_descent",
+    "run_safety",
 ]
 
 #: The ascent starts from the descent plan's last configuration: they must agree (q units).
@@ -64,6 +67,8 @@ _CHAIN_TOLERANCE = 1e-6
 
 #: The control period, s.
 _TICK_S = PlantConfig().control_dt_s
+#: The mission's stages, in order.
+_STAGES = ("approach", "gather", "descent", "ascent")
 
 
 @dataclass(frozen=True)
@@ -131,10 +136,12 @@ class DescentConfig:
             raise ConfigError("descent.tracking.settle_s is the gather's: set gather.settle_s")
 
 
-def _placed(config: DescentConfig, name: str) -> TransitionPlan:
-    """The ``descent`` or ``ascent`` stage's plan at the approach's manway, turned by pi."""
+def _placed(config: DescentConfig, name: str, spacing_m: float) -> TransitionPlan:
+    """The ``descent`` or ``ascent`` stage's plan at the approach's manway, turned by pi: its
+    file, or the plan library's for trays ``spacing_m`` apart (the shipped plan at the shipped
+    spacing)."""
     stage = getattr(config, name)
-    plan = load_plan(stage.plan) if stage.plan else load_default_plan(stage.direction)
+    plan = load_plan(stage.plan) if stage.plan else plan_for_spacing(stage.direction, spacing_m)
     if plan.direction != stage.direction:
         raise ConfigError(f"{name}.plan {stage.plan} goes {plan.direction}, not {stage.direction}")
     try:
@@ -143,10 +150,10 @@ def _placed(config: DescentConfig, name: str) -> TransitionPlan:
         raise ConfigError(f"approach.manway: {exc}") from None
 
 
-def descent_plan(config: DescentConfig) -> TransitionPlan:
-    """The down plan at the approach's manway, turned by pi; checked against the approach's
-    goal."""
-    plan = _placed(config, "descent")
+def descent_plan(config: DescentConfig, spacing_m: float = TRAY_SPACING_M) -> TransitionPlan:
+    """The down plan at the approach's manway, turned by pi, for trays ``spacing_m`` apart;
+    checked against the approach's goal."""
+    plan = _placed(config, "descent", spacing_m)
     approach = config.approach.manway.manway()
     goal = approach.to_world(np.asarray(config.approach.mission.goal_m, dtype=float))
     offset = float(np.linalg.norm(plan.q[0, :2] - goal))
@@ -159,9 +166,12 @@ def descent_plan(config: DescentConfig) -> TransitionPlan:
     return plan
 
 
-def ascent_plan(config: DescentConfig, down: TransitionPlan) -> TransitionPlan:
-    """The up plan placed like ``down``; it must start where ``down`` ends."""
-    plan = _placed(config, "ascent")
+def ascent_plan(
+    config: DescentConfig, down: TransitionPlan, spacing_m: float = TRAY_SPACING_M
+) -> TransitionPlan:
+    """The up plan placed like ``down``, for trays ``spacing_m`` apart; it must start where
+    ``down`` ends."""
+    plan = _placed(config, "ascent", spacing_m)
     gap = float(np.max(np.abs(plan.q[0] - down.q[-1])))
     if gap > _CHAIN_TOLERANCE:
         raise ConfigError(
@@ -319,21 +329,27 @@ def _gather(
 
 
 def run_descent(
-    config: DescentConfig, out_dir: Path | None = None, progress: bool = False
+    config: DescentConfig,
+    out_dir: Path | None = None,
+    progress: bool = False,
+    plant: MuJoCoPlant | None = None,
 ) -> RunResult:
     """Approach, gather, descend (and climb back) in one plant; with ``out_dir``, write
-    fig8.png (the approach), fig6.png (the descent), fig6_up.png (the ascent) and run.mp4."""
+    fig8.png (the approach), fig6.png (the descent), fig6_up.png (the ascent), estimation.png,
+    replay.npz and run.mp4. ``plant`` (default: the nominal one on the approach's column) is
+    where it runs: a campaign passes a perturbed one, whose column's spacing picks the plans."""
     from tqdm import tqdm
 
-    plan = descent_plan(config)
-    up = ascent_plan(config, plan) if config.climb_back else None
-    column = approach_column(config.approach)
+    column = approach_column(config.approach) if plant is None else plant.column
+    plan = descent_plan(config, column.spacing_m)
+    up = ascent_plan(config, plan, column.spacing_m) if config.climb_back else None
     if abs(column.spacing_m - plan.metadata["geometry"]["d_L_m"]) > 1e-9:
         raise ConfigError(
             f"the plan is for trays {plan.metadata['geometry']['d_L_m']} m apart, the column's "
             f"are {column.spacing_m} m"
         )
-    plant = MuJoCoPlant(column=column)
+    if plant is None:
+        plant = MuJoCoPlant(column=column)
     plant.reset()
     scene = SceneTruth(plant, column)
     robot = RobotModel()
@@ -406,6 +422,30 @@ def run_descent(
             recorder.close()
 
 
+def run_safety(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The mission's safety figures at the top of its metrics, over the stages that ran: the
+    approach's feet on and over the manway and its least h_path on both ellipses (the stages
+    after it stand at or pass through the hole by plan, checked by their own clearances), a
+    fall in any stage, and the transitions' least clearance to the manway's edges (None if
+    none ran). A campaign and a reader judge the run on these."""
+    approach = metrics.get("approach", {})
+    ran = [metrics[name] for name in _STAGES if name in metrics]
+    codes = [(stage.get("failure_reason") or {}).get("code") for stage in ran]
+    clearances = [
+        metrics[name]["min_clearance_to_manway_edges_m"]
+        for name in ("descent", "ascent")
+        if name in metrics
+    ]
+    return {
+        "touchdowns_in_manway": int(approach.get("touchdowns_in_manway", 0)),
+        "feet_into_manway": int(approach.get("feet_into_manway", 0)),
+        "min_h_path_paper": approach.get("min_h_path_paper"),
+        "min_h_path_enforced": approach.get("min_h_path_enforced"),
+        "fell": any(bool(stage.get("fell")) for stage in ran) or "fell" in codes,
+        "min_clearance_to_manway_edges_m": min(clearances) if clearances else None,
+    }
+
+
 def _finish(
     metrics: dict[str, Any],
     failed_stage: str,
@@ -417,6 +457,7 @@ def _finish(
     of the stages that ran (with ``out_dir``), and the result."""
     reason = ""
     metrics.update(stages["estimation"].metrics(_TICK_S) if "estimation" in stages else {})
+    metrics.update(run_safety(metrics))
     if failed_stage:
         failure = metrics[failed_stage]["failure_reason"]
         metrics["failed_stage"] = failed_stage
