@@ -21,6 +21,7 @@ from manway.sim.sensors import SensorConfig
 from manway.viewer import open_replay
 
 CAMPAIGN = Path(__file__).resolve().parents[2] / "experiments" / "campaign.toml"
+MAIN_JOB = CAMPAIGN.with_name("campaign_descent.toml")
 #: A run this short cannot reach the goal: the campaign's machinery is what is tested.
 SHORT = 'campaign.overrides=["mission.timeout_s=2.0"]'
 
@@ -104,6 +105,41 @@ def test_a_malformed_campaign_is_a_config_error_before_anything_runs(tmp_path, o
     assert not out.exists()
 
 
+def test_the_main_job_draws_its_approach_and_whole_inch_spacings():
+    """The geometry and sensing draws reach the main job's [approach]; its spacings are the
+    shipped one +- whole inches."""
+    campaign = load_campaign(MAIN_JOB)
+    inch = 0.0254
+    spacings = set()
+    for k in range(12):
+        s = draw_scenario(campaign, k)
+        f, approach = s.factors, s.config.approach
+        assert s.config.experiment == "descent"
+        assert approach.manway.center_m == (f["manway_center_x_m"], f["manway_center_y_m"])
+        assert approach.start.position_m == (f["start_x_m"], f["start_y_m"])
+        assert approach.output.video is False
+        assert approach.sensing.sensors.delay_ticks == f["sensing_latency_ticks"]
+        offset = (s.perturbation.spacing_m - TRAY_SPACING_M) / inch
+        assert abs(offset - round(offset)) < 1e-9 and abs(offset) <= 2 + 1e-9
+        spacings.add(round(offset))
+    assert len(spacings) >= 3
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["geometry.tray_spacing_step_m=-0.01"], "tray_spacing_step_m"),
+        (
+            ["geometry.tray_spacing_offset_m=[0.01, 0.02]", "geometry.tray_spacing_step_m=0.0254"],
+            "holds no multiple",
+        ),
+    ],
+)
+def test_a_spacing_step_that_fits_no_spacing_is_refused(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        load_campaign(MAIN_JOB, overrides)
+
+
 def test_wilson_interval():
     low, high = wilson_interval(8, 10)
     assert (round(low, 4), round(high, 4)) == (0.4902, 0.9433)
@@ -161,6 +197,30 @@ def test_a_tiny_campaign_runs_resumes_and_replays(tmp_path):
     assert differ == {}
     assert result.video is not None and result.video.exists()
     assert result.video.parent == out / "runs" / "1" / "replay"
+
+
+@pytest.mark.slow
+def test_a_main_job_campaign_judges_its_runs_on_their_whole_run(tmp_path):
+    """Kind descent end to end on Ray: a run stopped in its approach (too short a timeout)
+    is a failure of stage approach, its row carries the run-wide safety figures, and its
+    replay opens. The shipped spacing: the machinery, not the plan library, is tested."""
+    out = tmp_path / "main_job"
+    overrides = [
+        "campaign.runs=1",
+        "geometry.tray_spacing_offset_m=[0.0, 0.0]",
+        'campaign.overrides=["approach.mission.timeout_s=2.0"]',
+    ]
+    summary = run_campaign(load_campaign(MAIN_JOB, overrides), out, progress=False)
+    assert summary["runs"] == 1 and summary["succeeded"] == 0
+    assert summary["failures"][0]["stage"] == "approach"
+    (row,) = pq.read_table(out / "runs.parquet").to_pylist()
+    record = json.loads((out / "runs" / "0" / "metrics.json").read_text())
+    assert record["experiment"] == "descent" and record["failed_stage"] == "approach"
+    for key in ("touchdowns_in_manway", "feet_into_manway", "min_h_path_paper", "fell"):
+        assert row[key] == record[key] == record["approach"][key]
+    assert open_replay(out, 0).t_s[-1] == pytest.approx(
+        record["approach"]["sim_duration_s"], abs=0.05
+    )
 
 
 @pytest.mark.slow

@@ -162,3 +162,33 @@ def test_a_walk_that_fell_names_it(robot):
     loop = SimpleNamespace(fell=True, fall_reason="tilt", wall_s=1.0, tick_s=np.array([1e-4]))
     m = walk_metrics(log, loop, settle_s=5.0)
     assert not m["success"] and m["failure_reason"] == {"code": "fell", "detail": "fell (tilt)"}
+
+
+def test_the_main_job_puts_every_stage_s_safety_at_its_top():
+    """A fall in a later stage, the approach's feet over the hole and its h_path, and the
+    transitions' least clearance: read at the top of the record, where a campaign judges it."""
+    from manway.experiments.descent import run_safety
+
+    approach = {
+        "touchdowns_in_manway": 1,
+        "feet_into_manway": 0,
+        "min_h_path_paper": 0.12,
+        "min_h_path_enforced": 0.02,
+        "fell": False,
+    }
+    descent = {
+        "min_clearance_to_manway_edges_m": 0.011,
+        "failure_reason": None,
+    }
+    ascent = {
+        "min_clearance_to_manway_edges_m": 0.008,
+        "failure_reason": {"code": "fell", "detail": "tilt"},
+    }
+    top = run_safety({"approach": approach, "descent": descent, "ascent": ascent})
+    assert top["touchdowns_in_manway"] == 1 and top["feet_into_manway"] == 0
+    assert (top["min_h_path_paper"], top["min_h_path_enforced"]) == (0.12, 0.02)
+    assert top["fell"] is True
+    assert top["min_clearance_to_manway_edges_m"] == 0.008
+    stopped = run_safety({"approach": {**approach, "fell": True}})
+    assert stopped["fell"] is True and stopped["min_clearance_to_manway_edges_m"] is None
+    assert run_safety({"approach": approach, "descent": descent})["fell"] is False
