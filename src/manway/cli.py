@@ -81,8 +81,10 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     from manway.experiments.campaign import load_campaign, replay, run_campaign
 
     if args.replay is not None:
-        if args.set or args.address:
-            raise ConfigError("--replay re-runs a campaign's run as it was: no --set or --address")
+        if args.set or args.address or args.workers:
+            raise ConfigError(
+                "--replay re-runs a campaign's run as it was: no --set, --address or --workers"
+            )
         result, differ = replay(args.target, args.replay)
         out = args.target / "runs" / str(args.replay) / "replay"
         print(f"wrote {out}/metrics.json" + (f", {result.video.name}" if result.video else ""))
@@ -92,7 +94,9 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if args.out is None:
         raise ConfigError("manway campaign FILE needs --out DIR (or DIR --replay K)")
     campaign = load_campaign(args.target, args.set)
-    summary = run_campaign(campaign, args.out, address=args.address, progress=not args.quiet)
+    summary = run_campaign(
+        campaign, args.out, address=args.address, progress=not args.quiet, workers=args.workers
+    )
     shown = {k: v for k, v in summary.items() if k != "failures"}
     print(json.dumps(shown, indent=2, default=str))
     print(f"wrote {args.out}/summary.json, runs.parquet, report.png")
@@ -221,6 +225,13 @@ def _parser() -> argparse.ArgumentParser:
         help="override a campaign parameter, VALUE read as TOML (e.g. campaign.runs=4)",
     )
     p.add_argument("--address", default=None, help="a Ray cluster's address (default: local)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="runs at a time on the local Ray (default: one per core)",
+    )
     p.add_argument("--replay", type=int, default=None, metavar="K", help="re-run run K, video on")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_campaign)

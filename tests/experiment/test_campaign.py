@@ -140,6 +140,13 @@ def test_a_spacing_step_that_fits_no_spacing_is_refused(overrides, match):
         load_campaign(MAIN_JOB, overrides)
 
 
+@pytest.mark.parametrize("extra", [["--workers", "0"], ["--workers", "1", "--address", "x:1"]])
+def test_workers_that_cannot_be_are_refused_before_anything_runs(tmp_path, extra):
+    out = tmp_path / "c"
+    assert main(["campaign", str(CAMPAIGN), "--out", str(out), *extra]) == 2
+    assert not out.exists()
+
+
 def test_wilson_interval():
     low, high = wilson_interval(8, 10)
     assert (round(low, 4), round(high, 4)) == (0.4902, 0.9433)
@@ -154,7 +161,7 @@ def test_a_tiny_campaign_runs_resumes_and_replays(tmp_path):
     campaign = load_campaign(CAMPAIGN, ["campaign.runs=3", SHORT])
     summary = run_campaign(campaign, out, progress=False)
     assert summary["runs"] == 3 and summary["computed_runs"] == 3
-    assert summary["engine"] == "ray"
+    assert summary["engine"] == "ray" and summary["workers"] >= 1
     assert summary["succeeded"] + len(summary["failures"]) == 3
     assert summary["crashed"] == sum(f["stage"] == "crashed" for f in summary["failures"])
     low, high = summary["success_ci95"]

@@ -498,29 +498,44 @@ def _without_runs(record: dict) -> dict:
 
 
 def run_campaign(
-    campaign: Campaign, out_dir: Path, address: str | None = None, progress: bool = True
+    campaign: Campaign,
+    out_dir: Path,
+    address: str | None = None,
+    progress: bool = True,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Run every scenario whose metrics.json is missing or not ``done`` as a Ray task
-    (``num_cpus=1``; a local Ray over this machine's cores, or the cluster at ``address``),
-    then write runs.parquet, summary.json and report.png. Returns the summary."""
+    (``num_cpus=1``; a local Ray of ``workers`` CPUs, default this machine's cores, or the
+    cluster at ``address``), then write runs.parquet, summary.json and report.png. Returns the
+    summary.
+
+    Raises:
+        ConfigError: ``workers`` < 1, or given with ``address`` (a cluster has its own).
+    """
     import ray
     from tqdm import tqdm
 
+    if workers is not None:
+        workers = integer("--workers", workers, minimum=1)
+        if address:
+            raise ConfigError("--workers sizes the local Ray: a cluster (--address) has its own")
     out_dir = Path(out_dir).resolve()
     _prepare(out_dir, campaign)
     runs = campaign.config.campaign.runs
     scenarios = [draw_scenario(campaign, k) for k in range(runs)]
     pending = [k for k in range(runs) if not _done(out_dir, k)]
+    cpus = 0
     start = time.perf_counter()
     if pending:
         started = not ray.is_initialized()
         if started:
             ray.init(
                 address=address,
-                num_cpus=None if address else os.cpu_count(),
+                num_cpus=None if address else (workers or os.cpu_count()),
                 include_dashboard=False,
                 logging_level=logging.ERROR,
             )
+        cpus = int(ray.cluster_resources().get("CPU", 0))
         task = ray.remote(num_cpus=1)(_run_one)
         record = campaign.record()
         futures = [task.remote(record, k, str(out_dir)) for k in pending]
@@ -542,6 +557,8 @@ def run_campaign(
     rows = campaign_rows(out_dir, scenarios, campaign.config.campaign.kind)
     write_parquet(rows, out_dir / "runs.parquet")
     summary = summarize(rows, computed=len(pending), wall_s=wall_s)
+    # The CPUs the runs had (one run each at a time): what the throughput was measured on.
+    summary["workers"] = cpus
     write_json(out_dir / "summary.json", summary)
     write_report(rows, out_dir / "report.png")
     return summary
