@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -55,6 +56,7 @@ from manway.world import ColumnConfig, manway_column
 __all__ = [
     "ApproachConfig",
     "ApproachMission",
+    "ApproachResume",
     "GaitConfig",
     "MissionConfig",
     "SafetyConfig",
@@ -253,11 +255,37 @@ def _check_start(start: StartConfig, manway: Manway) -> None:
         )
 
 
+@dataclass(frozen=True)
+class ApproachResume:
+    """Where an approach that does not begin at the configured start begins: a mission that
+    approaches again from where the robot stands.
+
+    t_s: the time it begins, s. position_m: the base (x, y) world, m, and yaw_rad: its heading,
+    rad, as the robot observes them. phase: ``"approach"`` (the filter's walk past the manway
+    from there, the heading held at yaw_rad) or ``"turn"`` (the turn to the goal's heading, then
+    the final walk to the goal). crawl: hold the crawl (h_gait = -1) throughout, not the gait
+    h_gait picks.
+    """
+
+    t_s: float
+    position_m: tuple[float, float]
+    yaw_rad: float
+    phase: str = "approach"
+    crawl: bool = False
+
+    def __post_init__(self) -> None:
+        if self.phase not in ("approach", "turn"):
+            raise ConfigError(f"resume.phase must be 'approach' or 'turn'. Got {self.phase!r}")
+
+
 class ApproachMission:
     """The phase machine above: each tick, the measured state and the running gait in, the
-    gait command out. It records the phases; the reduced-order layer is the governor's."""
+    gait command out. It records the phases; the reduced-order layer is the governor's.
+    ``resume`` (default: none, the configured start at t = 0) begins it elsewhere."""
 
-    def __init__(self, config: ApproachConfig, dt_s: float = 1e-3) -> None:
+    def __init__(
+        self, config: ApproachConfig, dt_s: float = 1e-3, resume: ApproachResume | None = None
+    ) -> None:
         self.config = config
         manway = config.manway.manway()
         self.manway = manway
@@ -267,7 +295,8 @@ class ApproachMission:
         #: The ellipse the filter enforces.
         self.enforced = enforced_barrier(config)
         self.governor = ReferenceGovernor(self.enforced, g, dt_s)
-        self.governor.reset(np.asarray(config.start.position_m, dtype=float))
+        start = config.start.position_m if resume is None else resume.position_m
+        self.governor.reset(np.asarray(start, dtype=float))
         self.goto = SaturatedP(kp=g.kp / g.kd, v_max_mps=g.speed_mps)
         self.hold = SaturatedP(kp=m.hold_gain, v_max_mps=g.speed_mps)
         self.dt_s = dt_s
@@ -276,13 +305,22 @@ class ApproachMission:
         self.intermediate_world = manway.to_world(np.asarray(m.intermediate_m))
         self.goal_world = manway.to_world(np.asarray(m.goal_m))
         self.goal_yaw_world = wrap_angle(manway.yaw + m.goal_yaw_rad)
-        self.phase = "approach"
-        self.p_ref = np.asarray(config.start.position_m, dtype=float).copy()
+        #: The heading the approach phase holds, rad.
+        self.heading_rad = config.start.yaw_rad if resume is None else resume.yaw_rad
+        #: h_gait as the gaits see it: the ellipse's, or -1 (the crawl) for a resume that
+        #: holds it.
+        self.gait_h: float | Callable[[np.ndarray], float | np.ndarray] = (
+            -1.0 if resume is not None and resume.crawl else self.h_gait.h
+        )
+        self.phase = "approach" if resume is None else resume.phase
+        self.p_ref = np.asarray(start, dtype=float).copy()
         #: The velocity the base is commanded to move at (world, m/s): the reduced model's.
         self.velocity_world = np.zeros(2)
         self.filter_modified = 0
         self.filter_fallbacks = 0
-        self.phase_log: list[tuple[float, str]] = [(0.0, "approach")]
+        self.phase_log: list[tuple[float, str]] = [
+            (0.0 if resume is None else resume.t_s, self.phase)
+        ]
         #: The reduced model's position p_ref (x, y), world, m, one row per tick.
         self.p_ref_log = TickRecords(
             {"p_ref": ((2,), float)}, int(math.ceil(config.mission.timeout_s / dt_s))
@@ -312,7 +350,7 @@ class ApproachMission:
             )
         p = state.q[0:2]
         yaw = yaw_of(state.q)
-        yaw_d = self.config.start.yaw_rad
+        yaw_d = self.heading_rad
         limit = self.config.gait.speed_limit_mps(gait)
         v_cmd = np.zeros(2)
         if self.phase == "approach":

@@ -4,6 +4,7 @@ the verdict, and the run itself. The mission and its schema are in
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,7 @@ from manway.controller import Controller, TickInfo, WalkingPolicy
 from manway.experiments.approach import (
     ApproachConfig,
     ApproachMission,
+    ApproachResume,
     MissionConfig,
     approach_column,
 )
@@ -23,7 +25,7 @@ from manway.locomotion import a1_legs
 from manway.robot import FEET, RobotModel, wrap_angle, yaw_of
 from manway.safety import ReachableReplanner
 from manway.sim.ground_truth import feet_touching, unplanned_contacts
-from manway.sim.loop import FallMonitor, LoopResult, Stop, simulate
+from manway.sim.loop import FallMonitor, LoopHook, LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant
 from manway.sim.render import Recorder
 from manway.sim.run_log import RunLog
@@ -168,23 +170,31 @@ def simulate_approach(
     sensing: Sensing | None = None,
     estimation: EstimationScorer | None = None,
     run_log: RunLog | None = None,
+    controller: Controller | None = None,
+    resume: ApproachResume | None = None,
+    hooks: Callable[[ApproachMission, ReachableReplanner | None], tuple[LoopHook, ...]]
+    | None = None,
 ) -> ApproachRun:
     """Run the approach on ``plant`` (built on :func:`approach_column`, at the start pose).
 
     ``sensing`` (default: ``config.sensing``'s, started at the plant's pose) is what the robot
     observes and ``estimation`` scores it; a longer mission hands both on from stage to stage,
-    and its ``run_log`` (the replay) too.
+    and its ``run_log`` (the replay) too. A mission that approaches again from where the robot
+    stands passes the ``controller`` already driving it (its gaits go on) and the ``resume``
+    point (:class:`ApproachResume`); ``hooks`` gives it more loop hooks, built once the
+    approach's mission and re-planner exist (its own watchdogs).
     """
     robot = RobotModel()
-    mission = ApproachMission(config, dt_s=plant.config.control_dt_s)
+    mission = ApproachMission(config, dt_s=plant.config.control_dt_s, resume=resume)
     replanner = (
         ReachableReplanner(mission.manway, a1_legs(), config.replanner)
         if config.safety.replanning
         else None
     )
-    controller = Controller(robot, config.controller)
+    if controller is None:
+        controller = Controller(robot, config.controller)
     policy = WalkingPolicy(
-        controller, mission, mission.h_gait.h, replanner=replanner, height_m=config.gait.height_m
+        controller, mission, mission.gait_h, replanner=replanner, height_m=config.gait.height_m
     )
     if sensing is None:
         sensing = make_sensing(config.sensing, plant, mission.manway, robot=robot)
@@ -192,21 +202,22 @@ def simulate_approach(
     if estimation is None:
         estimation = EstimationScorer(sensing, ticks)
     scorer = _ApproachScorer(mission, robot, progress, ticks)
-    clipped = plant.clipped_ticks
+    clipped = plant.clipped_ticks, controller.impedance.clipped_ticks
+    extra = hooks(mission, replanner) if hooks is not None else ()
     loop = simulate(
         plant,
         policy,
         sensing,
         ticks,
-        hooks=(FallMonitor(), scorer, estimation, *((run_log,) if run_log else ())),
+        hooks=(FallMonitor(), scorer, estimation, *((run_log,) if run_log else ()), *extra),
         recorder=recorder,
     )
     run = ApproachRun({}, loop, scorer, mission, controller, replanner, sensing, estimation)
     run.metrics = approach_metrics(run)
     run.metrics.update(estimation.metrics(plant.config.control_dt_s))
     run.metrics["torque_clipped_ticks"] = {
-        "plant": plant.clipped_ticks - clipped,
-        "integrator": controller.impedance.clipped_ticks,
+        "plant": plant.clipped_ticks - clipped[0],
+        "integrator": controller.impedance.clipped_ticks - clipped[1],
     }
     return run
 
@@ -272,7 +283,7 @@ def approach_metrics(run: ApproachRun) -> dict[str, Any]:
         "stopped_by_filter": mission.unsafe,
         "stopped_by_estimate": mission.unfit,
         "qp_failures": int(np.sum(~np.asarray(sc.wbc_ok))),
-        "sim_duration_s": float(sc.t[-1]),
+        "sim_duration_s": float(sc.t[-1] - sc.t[0]),
         "wall_time_s": run.loop.wall_s,
         **deadline_metrics(run.loop.tick_s),
     }
