@@ -10,7 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgelsd, dgelsd_lwork
 
+from manway.errors import ConfigError, SolveError
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET
 from manway.sim.sensors import LowState
@@ -99,6 +101,14 @@ class ContactDetector:
         self._q = pin.neutral(self._model)
         self._v = np.zeros(self._model.nv)
         self._a = np.zeros(self._model.nv)
+        self._gravity = self._model.gravity.linear.copy()
+        self._legs_jt = np.empty((len(FEET), 3, 3))
+        # The arm's least squares by LAPACK's gelsd, as numpy's lstsq (rcond = eps max(m, n)),
+        # without its per-call wrapper.
+        arm = len(self._arm_v)
+        self._lstsq_cond = float(np.finfo(float).eps * max(arm, 3))
+        lwork, iwork, _ = dgelsd_lwork(arm, 3, 1)
+        self._lstsq_work = (int(lwork), int(iwork))
         self.reset()
 
     def reset(self) -> None:
@@ -109,23 +119,36 @@ class ContactDetector:
         self.force_n = np.zeros(n)
         self._roller_lp_n = 0.0
         self._last_t_s: float | None = None
-        self._planned: np.ndarray | None = None
-        self._switch_t_s = np.zeros(n)
+        self._planned: list[bool] | None = None
+        self._switch_t_s = [0.0] * n
 
     def prior(self, planned: np.ndarray | None, t_s: float) -> np.ndarray:
         """(5,) the schedule's prior from the planned contact set (None: no plan)."""
+        return np.array(self._prior(planned, t_s))
+
+    def _prior(self, planned: np.ndarray | None, t_s: float) -> list[float]:
+        """:meth:`prior` on floats (five entries: numpy's per-call cost is the larger)."""
         n = len(CONTACT_POINTS)
         if planned is None:
-            return np.full(n, 0.5)
-        planned = np.asarray(planned, dtype=bool)
+            return [0.5] * n
+        now = [bool(p) for p in planned.tolist()]
+        if len(now) != n:
+            raise ConfigError(f"contact.planned must have {n} entries. Got {len(now)}")
+        switch = self._switch_t_s
         if self._planned is None:
-            self._switch_t_s[:] = -math.inf
+            switch[:] = [-math.inf] * n
         else:
-            self._switch_t_s[planned != self._planned] = t_s
-        self._planned = planned.copy()
+            for i in range(n):
+                if now[i] != self._planned[i]:
+                    switch[i] = t_s
+        self._planned = now
         c = self.config
-        grow = 1.0 - np.exp(-(t_s - self._switch_t_s) / c.prior_time_constant_s)
-        return 0.5 + np.where(planned, 1.0, -1.0) * (c.prior_confidence - 0.5) * grow
+        half = c.prior_confidence - 0.5
+        tau = c.prior_time_constant_s
+        return [
+            0.5 + (half if now[i] else -half) * (1.0 - math.exp(-(t_s - switch[i]) / tau))
+            for i in range(n)
+        ]
 
     def reaction_forces(self, low: LowState, rotation: np.ndarray) -> np.ndarray:
         """(5,) torque-based estimates: each foot's vertical ground reaction (world), the
@@ -136,17 +159,24 @@ class ContactDetector:
         self._v[3:6] = low.gyro_radps
         self._v[self._vi] = low.dq_radps
         # Body-frame linear acceleration of the base: the specific force plus gravity.
-        self._a[0:3] = low.accel_mps2 + rotation.T @ model.gravity.linear
+        self._a[0:3] = low.accel_mps2 + rotation.T @ self._gravity
         tau_id = pin.rnea(model, data, self._q, self._v, self._a)
         pin.computeJointJacobians(model, data, self._q)
         residual = tau_id[self._vi] - low.tau_est_nm
         out = np.empty(len(CONTACT_POINTS))
         frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        jt = self._legs_jt
         for i, cols in enumerate(self._leg_v):
-            jac = pin.getFrameJacobian(model, data, self._frames[i], frame)[0:3, cols]
-            out[i] = np.linalg.solve(jac.T, residual[3 * i : 3 * i + 3])[2]
+            jt[i] = pin.getFrameJacobian(model, data, self._frames[i], frame)[0:3, cols].T
+        # The four legs' 3 x 3 systems in one batched LAPACK call (gesv each, as one by one).
+        n = 3 * len(FEET)
+        out[: len(FEET)] = np.linalg.solve(jt, residual[:n].reshape(len(FEET), 3, 1))[:, 2, 0]
         jac = pin.getFrameJacobian(model, data, self._frames[-1], frame)[0:3, self._arm_v]
-        force = np.linalg.lstsq(jac.T, residual[3 * len(FEET) :], rcond=None)[0]
+        lwork, iwork = self._lstsq_work
+        force, _, _, info = dgelsd(jac.T, residual[n:], lwork, iwork, cond=self._lstsq_cond)
+        if info != 0:
+            raise SolveError(f"the arm's least squares did not converge ({info})")
+        force = force[:3]
         out[-1] = math.sqrt(float(force @ force))
         return out
 
@@ -156,20 +186,38 @@ class ContactDetector:
         """(5,) bool detected contacts after one reading; ``rotation`` is the base's estimated
         orientation (body -> world), ``planned`` the schedule's (5,) contact set if known."""
         c = self.config
-        rotation = finite_array("contact.rotation", rotation, (3, 3))
-        prior = self.prior(planned, low.t_s)
+        if not (
+            isinstance(rotation, np.ndarray)
+            and rotation.dtype == np.float64
+            and rotation.shape == (3, 3)
+            and math.isfinite(rotation.sum())
+        ):
+            rotation = finite_array("contact.rotation", rotation, (3, 3))
+        prior = self._prior(None if planned is None else np.asarray(planned), low.t_s)
         self.force_n = self.reaction_forces(low, rotation)
         dt = 0.0 if self._last_t_s is None else max(0.0, low.t_s - self._last_t_s)
         self._last_t_s = low.t_s
         gain = min(1.0, dt / c.roller_filter_s)
-        self._roller_lp_n += gain * (self.force_n[-1] - self._roller_lp_n)
+        self._roller_lp_n += gain * (float(self.force_n[-1]) - self._roller_lp_n)
         self.force_n[-1] = self._roller_lp_n
-        logit = np.log(prior / (1.0 - prior))
-        logit[: len(FEET)] += (low.foot_force_n - c.foot_force_mid_n) / c.foot_force_width_n
-        logit[: len(FEET)] += (self.force_n[: len(FEET)] - c.grf_mid_n) / c.grf_width_n
-        logit[-1] += (self.force_n[-1] - c.roller_force_mid_n) / c.roller_force_width_n
-        self.probability = 1.0 / (1.0 + np.exp(-np.clip(logit, -_LOGIT_MAX, _LOGIT_MAX)))
-        on = self.probability > c.on_probability
-        off = self.probability < c.off_probability
-        self.contact = np.where(self.contact, ~off, on)
+        # The logits on floats (five entries: numpy's per-call cost is the larger).
+        feet = len(FEET)
+        sensed = low.foot_force_n.tolist()
+        reaction = self.force_n.tolist()
+        probability = []
+        for i, p in enumerate(prior):
+            logit = math.log(p / (1.0 - p))
+            if i < feet:
+                logit += (sensed[i] - c.foot_force_mid_n) / c.foot_force_width_n
+                logit += (reaction[i] - c.grf_mid_n) / c.grf_width_n
+            else:
+                logit += (reaction[i] - c.roller_force_mid_n) / c.roller_force_width_n
+            logit = min(max(logit, -_LOGIT_MAX), _LOGIT_MAX)
+            probability.append(1.0 / (1.0 + math.exp(-logit)))
+        contact = [
+            not p < c.off_probability if was else p > c.on_probability
+            for p, was in zip(probability, self.contact.tolist(), strict=True)
+        ]
+        self.probability = np.array(probability)
+        self.contact = np.array(contact)
         return self.contact.copy()

@@ -142,13 +142,18 @@ class StateEstimator:
         self._v_fixed = np.zeros(self._model.nv)
         self._qi, self._vi = robot.actuated_q_index, robot.actuated_v_index
         m = 3 * len(FEET) + 3
-        h = np.zeros((m, _N))
+        # The legs' rows, then room for one ground row per foot (set per tick).
+        h = np.zeros((m + len(FEET), _N))
         for i in range(len(FEET)):
             h[3 * i : 3 * i + 3, 0:3] = -np.eye(3)
             h[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
-        h[3 * len(FEET) :, 3:6] = np.eye(3)
-        self._h, self._ht = h, h.T.copy()
-        self._y, self._r_diag = np.zeros(m), np.zeros(m)
+        h[3 * len(FEET) : m, 3:6] = np.eye(3)
+        self._h = h
+        self._y, self._r_diag = np.zeros(m + len(FEET)), np.zeros(m + len(FEET))
+        # rho (w x e_z) = w @ this, for a row w (world).
+        self._rolling = np.zeros((3, 3))
+        self._rolling[1, 0] = FOOT_RADIUS_M
+        self._rolling[0, 1] = -FOOT_RADIUS_M
         c = config
         self._q_diag = np.zeros(_N)
         self._q_diag[0:3] = c.position_noise_m_per_rthz**2
@@ -157,7 +162,7 @@ class StateEstimator:
         self._swing_minus_stance_q = self._swing_q - c.stance_foot_noise_m_per_rthz**2
         self._u = np.zeros(3 + 3 * len(FEET))
         self._dt_s = math.nan
-        self._ground = np.zeros(0)
+        self._ground_list: list[float] = []
         self.reset(robot.standing_q)
 
     def reset(self, q: np.ndarray) -> None:
@@ -177,8 +182,8 @@ class StateEstimator:
             ]
         )
         self._t_s: float | None = None
-        self._touching = np.ones(len(FEET), dtype=bool)
-        self._touchdown_t_s = np.full(len(FEET), -np.inf)
+        self._touching = [True] * len(FEET)
+        self._touchdown_t_s = [-math.inf] * len(FEET)
         self._last = RobotState(q=q.copy(), v=np.zeros(self._model.nv), t=0.0)
 
     def _transition(self, dt: float) -> None:
@@ -226,20 +231,30 @@ class StateEstimator:
         rot = att.rotation
         omega = att.omega_radps
         r_body, rdot_body, spin_body = self._leg_kinematics(low.q_rad, low.dq_radps)
-        # A foot ball rolling without slip: its centre moves at rho (omega_foot x e_z).
-        spin_world = (omega + spin_body) @ rot.T
-        rolling = np.zeros((len(FEET), 3))  # rho (w x e_z) = rho (w_y, -w_x, 0)
-        rolling[:, 0] = FOOT_RADIUS_M * spin_world[:, 1]
-        rolling[:, 1] = -FOOT_RADIUS_M * spin_world[:, 0]
-        probability = np.minimum(np.maximum(contact_probability, 0.0), 1.0)
-        touching = probability > 0.5
-        self._touchdown_t_s[touching & ~self._touching] = low.t_s
-        self._touching = touching
-        settle = np.minimum((low.t_s - self._touchdown_t_s) / c.touchdown_settle_s, 1.0)
-        trust = probability * np.where(touching, settle, 1.0)
+        # A foot ball rolling without slip: its centre moves at rho (omega_foot x e_z) =
+        # rho (w_y, -w_x, 0), one product with a constant matrix.
+        rolling = ((omega + spin_body) @ rot.T) @ self._rolling
+        # The feet's trust, on floats (four entries: numpy's per-call cost is the larger).
+        t_s = low.t_s
+        settle_s = c.touchdown_settle_s
+        was, touchdown = self._touching, self._touchdown_t_s
+        trust_list = []
+        for i, raw in enumerate(contact_probability.tolist()):
+            probability = min(max(raw, 0.0), 1.0)
+            touching = probability > 0.5
+            if touching and not was[i]:
+                touchdown[i] = t_s
+            was[i] = touching
+            trust_list.append(
+                probability * min((t_s - touchdown[i]) / settle_s, 1.0) if touching else probability
+            )
+        trust = np.array(trust_list)
 
         x, p = self.x, self.covariance
-        if dt > 0.0:
+        if dt == 0.0:
+            # Updated in place below: the last Estimate keeps its own.
+            x, p = x.copy(), p.copy()
+        else:
             if dt != self._dt_s:
                 self._transition(dt)
             # x <- A x + B u, u = (a, foot rolling velocities); P <- A P A^T + Q.
@@ -254,41 +269,57 @@ class StateEstimator:
         # inverse-variance weighted mean.
         inflation = 1.0 + c.swing_inflation * (1.0 - trust)
         weight = 1.0 / inflation
+        weight_sum = float(weight.sum())
         legs = rolling - (r_body @ _skew(omega).T + rdot_body) @ rot.T
-        self._y[0:12] = (r_body @ rot.T).ravel()
-        self._y[12:15] = weight @ legs / weight.sum()
-        self._r_diag[0:12] = np.repeat(c.kinematics_noise_m**2 * inflation, 3)
-        self._r_diag[12:15] = c.leg_velocity_noise_mps**2 / weight.sum()
-        h = self._h
+        y, r_diag = self._y, self._r_diag
+        y[0:12] = (r_body @ rot.T).ravel()
+        y[12:15] = weight @ legs / weight_sum
+        r_diag[0:12] = np.repeat(c.kinematics_noise_m**2 * inflation, 3)
+        r_diag[12:15] = c.leg_velocity_noise_mps**2 / weight_sum
+        # Each trusted stance foot on its tray (H = e_j, its height): rows after the legs', in
+        # the same update (with R block-diagonal, the joint update equals the sequential one).
+        m = 15
+        if self._ground_list:
+            h = self._h
+            h[15:].fill(0.0)
+            ground_var = c.ground_noise_m**2
+            for i, foot_trust in enumerate(trust_list):
+                if foot_trust > 0.5:
+                    j = 6 + 3 * i + 2
+                    height = float(x[j]) - FOOT_RADIUS_M
+                    surface = min(self._ground_list, key=lambda z: abs(z - height))
+                    h[m, j] = 1.0
+                    y[m] = surface + FOOT_RADIUS_M
+                    r_diag[m] = ground_var / foot_trust
+                    m += 1
+        h = self._h[:m]
         hp = h @ p
-        s = hp @ self._ht
-        s.flat[:: s.shape[0] + 1] += self._r_diag
+        s = hp @ h.T
+        s.flat[:: m + 1] += r_diag[:m]
         # K^T = S^-1 H P by Cholesky (S is SPD): LAPACK directly, a third of numpy's cost.
         _, gain_t, info = dposv(s, hp)
         if info != 0:
             raise SolveError(f"the innovation covariance is not positive definite ({info})")
-        x += (self._y - h @ x) @ gain_t
+        x += (y[:m] - h @ x) @ gain_t
         p -= gain_t.T @ hp
-        if self._ground.size:
-            # Each trusted stance foot on its tray: scalar updates of its height (H = e_j).
-            ground_var = c.ground_noise_m**2
-            for i in np.flatnonzero(trust > 0.5):
-                j = 6 + 3 * i + 2
-                surface = self._ground[np.argmin(np.abs(self._ground - (x[j] - FOOT_RADIUS_M)))]
-                pj = p[:, j].copy()
-                gain = pj / (pj[j] + ground_var / trust[i])
-                x += gain * (surface + FOOT_RADIUS_M - x[j])
-                p -= np.outer(gain, pj)
-        self.covariance = 0.5 * (p + p.T)
+        p += p.T
+        p *= 0.5
+        self.covariance = p
         self.x = x
 
-        quat = pin.Quaternion(rot).coeffs()
-        q = np.concatenate([x[0:3], quat, low.q_rad])
-        v = np.concatenate([rot.T @ x[3:6], omega, low.dq_radps])
-        self._last = RobotState(q=q, v=v, t=low.t_s)
+        nq = self._model.nq
+        q = np.empty(nq)
+        q[0:3] = x[0:3]
+        q[3:7] = pin.Quaternion(rot).coeffs()
+        q[7:] = low.q_rad
+        v = np.empty(self._model.nv)
+        v[0:3] = rot.T @ x[3:6]
+        v[3:6] = omega
+        v[6:] = low.dq_radps
+        self._last = RobotState(q=q, v=v, t=t_s)
         return Estimate(
             state=self._last,
-            covariance=self.covariance,
+            covariance=p,
             feet_world_m=x[6:].reshape(len(FEET), 3).copy(),
             yaw_variance_rad2=att.yaw_variance_rad2,
         )
@@ -313,7 +344,7 @@ class StateEstimator:
         heights = np.asarray(heights_m, dtype=float).reshape(-1)
         if not np.all(np.isfinite(heights)):
             raise ConfigError(f"estimator ground heights must be finite. Got {heights_m!r}")
-        self._ground = heights
+        self._ground_list = heights.tolist()
 
     @property
     def yaw_rad(self) -> float:
