@@ -76,6 +76,17 @@ class MuJoCoPlant:
         self.actuator_ids = np.array([self.model.actuator(n).id for n in ACTUATED_JOINTS])
         self.effort_limit = self.model.actuator_forcerange[self.actuator_ids, 1].copy()
         self.nu = len(ACTUATED_JOINTS)
+        # The actuators' rows as a slice when they are contiguous (the robot's MJCF): a slice
+        # writes without numpy's fancy-index machinery.
+        ids = self.actuator_ids
+        first = int(ids[0])
+        contiguous = bool(np.array_equal(ids, np.arange(first, first + ids.size)))
+        self._rows: slice | np.ndarray = slice(first, first + ids.size) if contiguous else ids
+        self._command = np.empty((5, self.nu))
+        # Names by id, for contacts(): MuJoCo's named accessors cost a wrapper object each.
+        m = self.model
+        self._geom_names = [m.geom(g).name for g in range(m.ngeom)]
+        self._geom_body_names = [m.body(m.geom_bodyid[g]).name or "world" for g in range(m.ngeom)]
         self._contacts: list[Contact] = []
         self._contacts_time = -1.0
         self.reset()
@@ -126,6 +137,46 @@ class MuJoCoPlant:
             CommandError: the command has a wrong shape, a non-finite entry or a negative gain;
                 nothing reaches MuJoCo then.
         """
+        if not self._apply_plain(command):
+            self._apply_checked(command)
+        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+        return self.state()
+
+    def _apply_plain(self, command: MotorCommand) -> bool:
+        """The usual command, applied with as few numpy calls as it needs: float (nu,) fields,
+        finite and far below overflow, gains in [0, 1e6], torques within L and ``ctrl`` within
+        its bound, so that no clip acts. False (nothing applied) for any other command."""
+        n, buf = self.nu, self._command
+        fields = (command.q, command.dq, command.kp, command.kd, command.tau)
+        for k, value in enumerate(fields):
+            if not (
+                isinstance(value, np.ndarray) and value.dtype == np.float64 and value.shape == (n,)
+            ):
+                return False
+            buf[k] = value
+        magnitude = np.abs(buf)
+        # Finite and below 1e100 (NaN fails the comparison): kp q and kd dq cannot overflow.
+        if not magnitude.max() < 1e100:
+            return False
+        gains = buf[2:4]
+        if not (gains.min() >= 0.0 and gains.max() <= _GAIN_MAX):
+            return False
+        if not (magnitude[4] <= self.effort_limit).all():
+            return False
+        q, dq, kp, kd, tau = fields
+        ctrl = tau + kp * q + kd * dq
+        if not np.abs(ctrl).max() <= _CTRL_MAX:
+            return False
+        bias = self.model.actuator_biasprm
+        rows = self._rows
+        bias[rows, 1] = -kp
+        bias[rows, 2] = -kd
+        self.data.ctrl[rows] = ctrl
+        return True
+
+    def _apply_checked(self, command: MotorCommand) -> None:
+        """Any command: checked field by field, clipped as the module docstring says (a tick
+        on which a clip acts counts in ``clipped_ticks``)."""
         cmd = command.validated(self.nu)
         ids = self.actuator_ids
         tau = np.clip(cmd.tau, -self.effort_limit, self.effort_limit)
@@ -145,8 +196,6 @@ class MuJoCoPlant:
         ):
             self.clipped_ticks += 1
         self.data.ctrl[ids] = ctrl
-        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
-        return self.state()
 
     @property
     def actuator_force(self) -> np.ndarray:
@@ -170,14 +219,13 @@ class MuJoCoPlant:
             frame = c.frame.reshape(3, 3)
             # wrench[:3] is in the contact frame, whose first row is the normal (geom1 -> geom2).
             force = frame.T @ wrench[:3]
-            b1 = m.body(m.geom_bodyid[c.geom1]).name or "world"
-            b2 = m.body(m.geom_bodyid[c.geom2]).name or "world"
+            g1, g2 = c.geom1, c.geom2
             out.append(
                 Contact(
-                    body1=b1,
-                    body2=b2,
-                    geom1=m.geom(c.geom1).name,
-                    geom2=m.geom(c.geom2).name,
+                    body1=self._geom_body_names[g1],
+                    body2=self._geom_body_names[g2],
+                    geom1=self._geom_names[g1],
+                    geom2=self._geom_names[g2],
                     position_world=c.pos.copy(),
                     normal_world=frame[0].copy(),
                     force_world=force,
