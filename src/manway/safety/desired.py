@@ -24,8 +24,27 @@ __all__ = ["SaturatedP", "SaturatedPD", "TangentialTieBreak", "saturate"]
 def saturate(u: np.ndarray, limit: float) -> np.ndarray:
     """sat(u, m) = u min(1, m / |u|): scales each (..., 2) vector to norm <= m, keeps direction."""
     u = np.asarray(u, dtype=float)
+    if u.shape == (2,):
+        ux, uy = u.tolist()
+        single = _saturate2(ux, uy, limit)
+        if single is not None:
+            return np.array(single)
     norm = np.sqrt((u * u).sum(axis=-1, keepdims=True))
     return u * np.minimum(1.0, limit / np.maximum(norm, 1e-300))
+
+
+def _saturate2(ux: float, uy: float, limit: float) -> tuple[float, float] | None:
+    """:func:`saturate` of one vector on floats, the same operations in the same order (so the
+    same result to the bit); None when the norm or the factor is not finite (numpy's NaN
+    rules then apply)."""
+    norm = math.sqrt(ux * ux + uy * uy)
+    if not math.isfinite(norm):
+        return None
+    factor = limit / max(norm, 1e-300)
+    if not factor == factor:  # a NaN limit
+        return None
+    factor = min(1.0, factor)
+    return ux * factor, uy * factor
 
 
 def _check_positive(owner: str, instance: object, *names: str) -> None:
@@ -60,9 +79,25 @@ class SaturatedPD:
         = (p_d, v_d)."""
         x = np.asarray(x, dtype=float)
         x_d = np.asarray(x_d, dtype=float)
+        if x.shape == (4,) and x_d.shape in ((2,), (4,)):
+            single = self.single(x.tolist(), x_d.tolist())
+            if single is not None:
+                return np.array(single)
         ff = x_d[..., 2:4] if x_d.shape[-1] == 4 else 0.0
         v_ref = saturate(ff + (self.kp / self.kd) * (x_d[..., :2] - x[..., :2]), self.v_max_mps)
         return saturate(self.kd * (v_ref - x[..., 2:4]), self.nu_max_mps2)
+
+    def single(self, x: list[float], x_d: list[float]) -> tuple[float, float] | None:
+        """nu_d for one state x = [p, v] and target x_d = [p_d] or [p_d, v_d] on floats, the
+        same operations as the batch (the same result to the bit); None where a saturation
+        meets a non-finite norm."""
+        fx, fy = (x_d[2], x_d[3]) if len(x_d) == 4 else (0.0, 0.0)
+        k = self.kp / self.kd
+        v_ref = _saturate2(fx + k * (x_d[0] - x[0]), fy + k * (x_d[1] - x[1]), self.v_max_mps)
+        if v_ref is None:
+            return None
+        kd = self.kd
+        return _saturate2(kd * (v_ref[0] - x[2]), kd * (v_ref[1] - x[3]), self.nu_max_mps2)
 
 
 @dataclass(frozen=True)
@@ -149,9 +184,32 @@ class TangentialTieBreak:
         """nu_d rotated clockwise by phi (norm unchanged); x (..., 2 or 4), nu_d (..., 2)."""
         p = np.asarray(x, dtype=float)[..., :2]
         nu = np.asarray(nu_d, dtype=float)
+        if p.shape == (2,) and nu.shape == (2,):
+            single = self.single(p, *nu.tolist())
+            if single is not None:
+                return np.array(single)
         for barrier in self.barriers:
             phi = self.angle(barrier, p, nu)
             c, s = np.cos(phi), np.sin(phi)
             # R(-phi) nu = (c nu_x + s nu_y, -s nu_x + c nu_y).
             nu = np.stack([c * nu[..., 0] + s * nu[..., 1], c * nu[..., 1] - s * nu[..., 0]], -1)
         return nu
+
+    def single(self, p: np.ndarray, nx: float, ny: float) -> tuple[float, float] | None:
+        """The rotated command for one position p (2,) and command (nx, ny) on floats, the
+        same operations as the batch (the same result to the bit); None where a non-finite
+        value would meet numpy's NaN rules."""
+        c0 = self.cos_threshold
+        for barrier in self.barriers:
+            gx, gy = barrier.grad(p).tolist()
+            denom = math.sqrt((gx * gx + gy * gy) * (nx * nx + ny * ny))
+            h = float(barrier.h(p))
+            if not (math.isfinite(denom) and math.isfinite(h)):
+                return None
+            cos = (gx * nx + gy * ny) / max(denom, 1e-300)
+            w_dir = min(max((-cos - c0) / (1.0 - c0), 0.0), 1.0)
+            w_near = min(max(1.0 - h / self.h_on, 0.0), 1.0)
+            phi = self.max_angle_rad * w_dir * w_near
+            c, s = math.cos(phi), math.sin(phi)
+            nx, ny = c * nx + s * ny, c * ny - s * nx
+        return nx, ny

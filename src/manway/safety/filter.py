@@ -444,9 +444,11 @@ class SafetyFilter:
         p = x[:2]
         rows: list[tuple[float, float, float]] = []
         h = []
+        grads = []
         for barrier, (H, margin) in zip(self.barriers, self._consts, strict=True):
             hi = float(barrier.h(p))
             gx, gy = barrier.grad(p).tolist()
+            grads.append((gx, gy))
             # On floats _row returns floats: the casts only tell the type checker.
             g0, g1, r = _row(hi, gx, gy, vx, vy, H, self.config, margin)
             rows.append((cast(float, g0), cast(float, g1), cast(float, r)))
@@ -467,8 +469,7 @@ class SafetyFilter:
             # invariant (moving into the barrier faster than l_1 h allows); no input can then
             # be certified, so the filter brakes and says so.
             l1 = self.config.poles_per_s[0]
-            psi1 = [barrier.grad(p).tolist() for barrier in self.barriers]
-            if min(g[0] * vx + g[1] * vy + l1 * hi for g, hi in zip(psi1, h, strict=True)) < (
+            if min(g[0] * vx + g[1] * vy + l1 * hi for g, hi in zip(grads, h, strict=True)) < (
                 -self.config.h_tolerance
             ):
                 return self._fallback(x, "inbound_too_fast", h)

@@ -206,8 +206,10 @@ class ReferenceGovernor:
                 f"governor.step(speed_limit_mps) must be > 0. Got {speed_limit_mps!r}"
             )
         c = self.config
-        self._p_lp = self._p_lp + (p - self._p_lp) * self._lp_gain
-        x = np.concatenate([p_ref, self._v_ref])
+        # On floats where numpy's per-call cost exceeds the arithmetic (the same operations).
+        (lx, ly), (mx, my), gain = self._p_lp.tolist(), p.tolist(), self._lp_gain
+        self._p_lp = np.array([lx + (mx - lx) * gain, ly + (my - ly) * gain])
+        x = np.array(p_ref.tolist() + self._v_ref.tolist())
         nu = self.desired(x, goal)
         if self.tie_break is not None:
             nu = self.tie_break(x, nu)
@@ -219,7 +221,7 @@ class ReferenceGovernor:
         self._v_ref = saturate(x[2:], speed_limit_mps)
         pull = saturate(c.track_gain * (self._p_ref - self._p_lp), c.track_speed_mps)
         return GovernorStep(
-            p_ref_world=self._p_ref.copy(),
+            p_ref_world=x[:2].copy(),
             v_ref_world=self._v_ref.copy(),
             v_command_world=self._v_ref + pull,
             nu_world=np.array(nu, dtype=float),

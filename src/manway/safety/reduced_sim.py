@@ -49,6 +49,14 @@ CommandShaper = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 def step_double_integrator(x: np.ndarray, nu: np.ndarray, dt: float) -> np.ndarray:
     """Exact step of the double integrator: x (..., 4) = (p, v), nu (..., 2) m/s^2 held dt s."""
+    if x.shape == (4,) and nu.shape == (2,):
+        # One state on floats, the same operations in the same order as below.
+        px, py, vx, vy = x.tolist()
+        ax, ay = nu.tolist()
+        half = 0.5 * dt * dt
+        return np.array(
+            [px + vx * dt + half * ax, py + vy * dt + half * ay, vx + dt * ax, vy + dt * ay]
+        )
     p, v = x[..., :2], x[..., 2:4]
     return np.concatenate([p + v * dt + 0.5 * dt * dt * nu, v + dt * nu], axis=-1)
 
