@@ -56,6 +56,19 @@ def test_approach_gather_descend_and_climb_back(tmp_path):
         "descent",
         "ascent",
     ]
+    # The mission machine ran the four stages in order, no recovery needed.
+    assert [c["state"] for c in metrics["state_transitions"]] == [
+        "approach",
+        "gather",
+        "descend",
+        "ascend",
+        "done",
+    ]
+    assert metrics["recoveries"] == {"back_off": 0, "re_approach": 0}
+    assert metrics["earlier_attempts"] == {} and "safe_stop" not in metrics
+    entered = [c["t_s"] for c in metrics["state_transitions"]]
+    assert entered[1] == pytest.approx(approach["sim_duration_s"], abs=2e-3)
+    assert entered[2] - entered[1] == pytest.approx(gather["duration_s"], abs=2e-3)
     simulated = (
         approach["sim_duration_s"]
         + gather["duration_s"]
@@ -77,6 +90,16 @@ def test_configuration_errors_are_named():
     with pytest.raises(ConfigError, match="gather.timeout_s"):
         load_experiment(EXPERIMENT, ["gather.timeout_s=0"])
     assert main(["run", str(EXPERIMENT), "--set", "gather.settle_s=-1"]) == 2
+    with pytest.raises(ConfigError, match="mission.gather_attempts"):
+        load_experiment(EXPERIMENT, ["mission.gather_attempts=0"])
+    with pytest.raises(ConfigError, match="mission.approach_attempts"):
+        load_experiment(EXPERIMENT, ["mission.approach_attempts=1.5"])
+    with pytest.raises(ConfigError, match="mission.back_off_m"):
+        load_experiment(EXPERIMENT, ["mission.back_off_m=0"])
+    with pytest.raises(ConfigError, match="mission.timeout_s.back_off"):
+        load_experiment(EXPERIMENT, ["mission.timeout_s.back_off=-1"])
+    with pytest.raises(ConfigError, match="mission.max_qp_failures"):
+        load_experiment(EXPERIMENT, ["mission.max_qp_failures=0"])
 
 
 def test_an_approach_goal_away_from_the_plan_start_is_refused():

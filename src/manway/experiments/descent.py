@@ -14,16 +14,19 @@
    the down plan ends (both are the same lower-tray pose), and it ends where the down plan
    started, on the upper tray.
 
-The run fails at the first stage that fails, and says which in ``failed_stage``; each stage's
-verdict is taken on the pose it ends in, and ``failure_reason`` is the failed stage's code and
-sentence.
+The mission state machine (:data:`~manway.mission.MAIN_JOB`, docs/mission.md) runs the
+stages: a failed gather backs off and gathers again, a foothold the re-planner cannot make
+safe stops the approach and re-approaches, and any other failure or fault stops the robot
+standing (the safe stop). The run fails at the stage no recovery mends, and says which in
+``failed_stage``; each stage's verdict is taken on the pose it ends in, and
+``failure_reason`` is the code and sentence of what stopped the mission.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,14 +34,42 @@ import numpy as np
 
 from manway.controller import ConstantCommand, Controller, WalkingPolicy
 from manway.errors import ConfigError, GeometryError
-from manway.experiments.approach import ApproachConfig, approach_column
-from manway.experiments.approach_run import approach_ticks, save_replay, simulate_approach
+from manway.experiments.approach import (
+    ApproachConfig,
+    ApproachMission,
+    ApproachResume,
+    approach_column,
+    enforced_barrier,
+)
+from manway.experiments.approach_run import (
+    ApproachRun,
+    approach_ticks,
+    save_replay,
+    simulate_approach,
+)
 from manway.experiments.estimation_score import EstimationScorer
-from manway.experiments.result import RunResult
+from manway.experiments.result import RunResult, failure
 from manway.experiments.transition import TransitionRunConfig, track, track_ticks
 from manway.geometry import TRAY_SPACING_M
 from manway.locomotion import Command, Crawl
-from manway.robot import FEET, RobotModel
+from manway.mission import (
+    ARRIVED,
+    BACKED_OFF,
+    CLIMBED,
+    FAILED,
+    FAULT,
+    GATHER_FAILED,
+    GATHERED,
+    LANDED,
+    MAIN_JOB,
+    REPLAN_FAILED,
+    TIMEOUT,
+    MissionMachine,
+    Outcome,
+    StageWatch,
+)
+from manway.robot import FEET, RobotModel, yaw_of
+from manway.safety import ReachableReplanner
 from manway.sim.ground_truth import SceneTruth
 from manway.sim.loop import FallMonitor, Stop, simulate
 from manway.sim.plant import MuJoCoPlant, PlantConfig
@@ -49,13 +80,16 @@ from manway.transition.library import plan_for_spacing
 from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_plan
 from manway.types import Observation
-from manway.validation import in_range, positive
+from manway.validation import in_range, integer, positive
 
 __all__ = [
     "DescentConfig",
     "GatherConfig",
+    "MissionConfig",
+    "StateTimeoutsConfig",
     "ascent_plan",
     "descent_plan",
+    "gather_command",
     "gather_metrics",
     "run_descent",
     "run_safety",
@@ -96,13 +130,67 @@ class GatherConfig:
 
 
 @dataclass(frozen=True)
+class StateTimeoutsConfig:
+    """``[mission.timeout_s]``: how long each state of the main job may last, simulated s. A
+    stage runs for at most its state's timeout (the approach and the gather for their own
+    budget, ``approach.mission.timeout_s`` and ``gather.timeout_s``, when that is shorter); a
+    state that outlasts it ends the mission in the safe stop (docs/mission.md)."""
+
+    approach: float = 100.0
+    gather: float = 15.0
+    back_off: float = 20.0
+    descend: float = 40.0
+    ascend: float = 40.0
+
+    def __post_init__(self) -> None:
+        for name, value in self.by_state().items():
+            in_range(f"mission.timeout_s.{name}", value, _TICK_S, math.inf, "s")
+
+    def by_state(self) -> dict[str, float]:
+        """The timeout of each non-terminal state, s."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """``[mission]``: the main job's state machine (docs/mission.md).
+
+    approach_attempts: approaches per mission, the first included: a foothold the re-planner
+        cannot make safe stops the approach, and the robot approaches again from where it
+        stands while attempts are left.
+    gather_attempts: gathers per mission, the first included: a gather that fails
+        (``incomplete``, ``foot_error``, ``start_offset``) backs off, approaches the goal again
+        and gathers again while attempts are left.
+    back_off_m: how far the back-off walks the base straight away from the manway's centre, m.
+    max_qp_failures: this many ticks in a row without a solved whole-body QP are a fault.
+    safe_stop_s: the safe stop brings the crawl to rest on four feet within this, s; the run
+        ends once it stands (``safe_stop.standing`` false if it did not).
+    timeout_s: each state's timeout.
+    """
+
+    approach_attempts: int = 3
+    gather_attempts: int = 3
+    back_off_m: float = 0.15
+    max_qp_failures: int = 50
+    safe_stop_s: float = 5.0
+    timeout_s: StateTimeoutsConfig = field(default_factory=StateTimeoutsConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("approach_attempts", "gather_attempts", "max_qp_failures"):
+            integer(f"mission.{name}", getattr(self, name), minimum=1)
+        positive("mission.back_off_m", self.back_off_m)
+        in_range("mission.safe_stop_s", self.safe_stop_s, _TICK_S, math.inf, "s")
+
+
+@dataclass(frozen=True)
 class DescentConfig:
     """experiments/descent.toml: the approach's and the descent's parameters, and the gather's.
 
     ``[approach]`` is an approach experiment (its manway is the one descended through);
     ``[descent]`` and ``[ascent]`` transition experiments whose directions must be ``down``
     and ``up`` and whose manways are not set (the plans go to the approach's manway, turned by
-    pi). climb_back: run the ascent after the descent.
+    pi). climb_back: run the ascent after the descent. ``[mission]``: the state machine's
+    attempts and timeouts.
     """
 
     experiment: str = "descent"
@@ -111,6 +199,7 @@ class DescentConfig:
     descent: TransitionRunConfig = field(default_factory=TransitionRunConfig)
     climb_back: bool = True
     ascent: TransitionRunConfig = field(default_factory=lambda: TransitionRunConfig(direction="up"))
+    mission: MissionConfig = field(default_factory=MissionConfig)
 
     def __post_init__(self) -> None:
         if self.experiment != "descent":
@@ -224,6 +313,27 @@ class _GatherEnd:
         return None
 
 
+class _StandEnd:
+    """Ends the safe stop once the crawl stands at rest on four feet."""
+
+    def __init__(self, crawl: Crawl) -> None:
+        self.crawl = crawl
+        self._at_rest = False
+
+    def before_step(
+        self, tick: int, observation: Observation, info: Any, plant: MuJoCoPlant
+    ) -> None:
+        ref = info.reference
+        self._at_rest = bool(
+            ref.gait == "crawl" and ref.all_in_contact and not np.any(ref.base_velocity_world[:2])
+        )
+
+    def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
+        if self._at_rest and self.crawl.standing:
+            return Stop("done", "standing at rest on four feet")
+        return None
+
+
 def gather_metrics(
     feet_xy: np.ndarray,
     targets_xy: np.ndarray,
@@ -241,36 +351,43 @@ def gather_metrics(
     errors = np.linalg.norm(np.asarray(feet_xy) - np.asarray(targets_xy), axis=1)
     offset = float(np.linalg.norm(np.asarray(base_xy) - np.asarray(plan_start_xy)))
     worst = int(np.argmax(errors))
-    failure = None
+    reason = None
     if fall_reason:
-        failure = {"code": "fell", "detail": f"fell ({fall_reason})"}
+        reason = failure("fell", f"fell ({fall_reason})")
     elif placed != set(FEET) or not standing:
-        failure = {
-            "code": "incomplete",
-            "detail": f"re-placed {sorted(placed)} and standing={standing} at "
+        reason = failure(
+            "incomplete",
+            f"re-placed {sorted(placed)} and standing={standing} at "
             f"gather.timeout_s = {spec.timeout_s} s",
-        }
+        )
     elif errors[worst] > spec.max_foot_error_m:
-        failure = {
-            "code": "foot_error",
-            "detail": f"{FEET[worst]} ended {errors[worst]:.3f} m from its target "
+        reason = failure(
+            "foot_error",
+            f"{FEET[worst]} ended {errors[worst]:.3f} m from its target "
             f"(gather.max_foot_error_m = {spec.max_foot_error_m} m)",
-        }
+        )
     elif offset > spec.max_start_offset_m:
-        failure = {
-            "code": "start_offset",
-            "detail": f"the base ended {offset:.3f} m from the plan's start "
+        reason = failure(
+            "start_offset",
+            f"the base ended {offset:.3f} m from the plan's start "
             f"(gather.max_start_offset_m = {spec.max_start_offset_m} m)",
-        }
+        )
     return {
-        "success": failure is None,
-        "failure_reason": failure,
+        "success": reason is None,
+        "failure_reason": reason,
         "completed": placed == set(FEET) and standing,
         "fell": bool(fall_reason),
         "fall_reason": fall_reason,
         "foot_error_m": {foot: float(e) for foot, e in zip(FEET, errors, strict=True)},
         "base_offset_from_plan_start_m": offset,
     }
+
+
+def gather_command(plan: TransitionPlan, robot: RobotModel, crawl: Crawl) -> Command:
+    """The gather's command: stand still at the plan's first trunk height above its feet."""
+    targets = robot.foot_positions(plan.q[0])
+    ground = float(np.mean(targets[:, 2])) - crawl.geometry.foot_radius_m
+    return Command(height=float(plan.q[0, 2]) - ground)
 
 
 def _gather(
@@ -283,14 +400,15 @@ def _gather(
     sensing: Sensing,
     estimation: EstimationScorer,
     run_log: RunLog,
+    watch: StageWatch,
 ) -> dict[str, Any]:
-    """Re-place the four feet with the crawl; returns the gather's metrics."""
+    """Re-place the four feet with the crawl; returns the gather's metrics. ``watch`` stops
+    it on a fault."""
     targets = robot.foot_positions(plan.q[0])
     controller.locomotion.set_replan(_GatherFootholds(targets[:, :2]))
     crawl = controller.locomotion.gaits["crawl"]
     assert isinstance(crawl, Crawl)
-    ground = float(np.mean(targets[:, 2])) - crawl.geometry.foot_radius_m
-    command = Command(height=float(plan.q[0, 2]) - ground)
+    command = gather_command(plan, robot, crawl)
     # h_gait held negative: the crawl runs.
     policy = WalkingPolicy(controller, ConstantCommand(command), h_gait=-1.0)
     start_t = plant.state().t
@@ -302,7 +420,7 @@ def _gather(
         policy,
         sensing,
         int(round(spec.timeout_s / plant.config.control_dt_s)),
-        hooks=(FallMonitor(), end, estimation, run_log),
+        hooks=(FallMonitor(), end, estimation, run_log, watch),
         recorder=recorder,
     )
     state = plant.state()
@@ -328,18 +446,328 @@ def _gather(
     }
 
 
+#: The gather's failure codes a back-off and a new gather may mend (a fall is a fault).
+_GATHER_RETRY_CODES = ("incomplete", "foot_error", "start_offset")
+#: The approach's failure codes that are about safety: a re-approach never follows them.
+_APPROACH_SAFETY_CODES = (
+    "stopped_by_filter",
+    "estimate_unfit",
+    "fell",
+    "foot_in_manway",
+    "entered_h_path",
+    "unplanned_collision",
+)
+#: A re-approach from inside the filter's ellipse walks straight to the goal: that line must
+#: keep the base this far outside the manway, m (half the A1's body width and a margin).
+_STRAIGHT_LINE_CLEARANCE_M = 0.15
+#: The stages of the states that walk (the safe stop stands on the crawl after them).
+_WALKING = ("approach", "gather", "back_off")
+
+
+class _MainJob:
+    """The main job's stages on one plant, as the mission machine's handlers: each runs its
+    stage in closed loop from where the robot stands, keeps its metrics, and answers how it
+    ended (:class:`~manway.mission.Outcome`). One sensing estimate, one walking controller and
+    one replay span the stages."""
+
+    def __init__(
+        self,
+        config: DescentConfig,
+        plant: MuJoCoPlant,
+        scene: SceneTruth,
+        plan: TransitionPlan,
+        up: TransitionPlan | None,
+        recorder: Recorder | None,
+        log: RunLog,
+        progress: bool,
+    ) -> None:
+        self.config, self.plant, self.scene = config, plant, scene
+        self.plan, self.up = plan, up
+        self.recorder, self.log, self.progress = recorder, log, progress
+        self.robot = RobotModel()
+        self.manway = config.approach.manway.manway()
+        self.metrics: dict[str, Any] = {}
+        #: Per stage, the metrics of its attempts before the last (the last is in metrics).
+        self.earlier: dict[str, list[dict[str, Any]]] = {}
+        self.stages: dict[str, Any] = {"replay": log}
+        #: The stage that ran last, and the failure the mission reports if it stops there.
+        self.stage = ""
+        self.failure: dict[str, str] | None = None
+        #: The latest walking stage (an approach or a back-off): its controller and re-planner
+        #: go on driving the robot.
+        self.walking: ApproachRun | None = None
+        self.height_m = config.approach.gait.height_m
+        self.watch: StageWatch | None = None
+        self.sensing: Sensing | None = None
+        self.estimation: EstimationScorer | None = None
+
+    def clock(self) -> float:
+        """The simulated time now, s."""
+        return float(self.plant.data.time)
+
+    def _keep(self, stage: str, metrics: dict[str, Any]) -> None:
+        """A stage's metrics (an earlier attempt's move to :attr:`earlier`); its failure is
+        judged anew."""
+        self.failure = None
+        if stage in self.metrics:
+            self.earlier.setdefault(stage, []).append(self.metrics[stage])
+        self.metrics[stage] = metrics
+        self.stage = stage
+
+    def _watch(
+        self, mission: ApproachMission | None = None, replanner: ReachableReplanner | None = None
+    ) -> tuple[StageWatch]:
+        self.watch = StageWatch(self.config.mission.max_qp_failures, replanner)
+        return (self.watch,)
+
+    def _stop(self, event: str, code: str, detail: str) -> Outcome:
+        """An outcome that leads to the safe stop unless a recovery takes it: its failure."""
+        self.failure = failure(code, detail)
+        return Outcome(event, detail)
+
+    def _fault_or_verdict(self, metrics: dict[str, Any]) -> Outcome | None:
+        """A fault (the QP's, a fall) ahead of the stage's own verdict, or None."""
+        assert self.watch is not None
+        if self.watch.qp_fault:
+            return self._stop(FAULT, "qp_failed", self.watch.qp_fault)
+        if metrics.get("fell"):
+            return self._stop(FAULT, "fell", f"fell ({metrics.get('fall_reason', '')})")
+        return None
+
+    def _verdict(self, metrics: dict[str, Any], stopped: bool) -> Outcome:
+        """A failed stage's outcome: its timeout when its loop ran out of ticks, else
+        :data:`FAILED`; its own failure code either way."""
+        reason = metrics["failure_reason"]
+        self.failure = reason
+        return Outcome(FAILED if stopped else TIMEOUT, reason["detail"])
+
+    def _walk(
+        self,
+        stage: str,
+        config: ApproachConfig,
+        budget_s: float,
+        resume: ApproachResume | None,
+    ) -> ApproachRun:
+        """One approach (from the start, or resumed where the robot stands) with the mission's
+        watch, its tick budget at most ``budget_s``."""
+        from tqdm import tqdm
+
+        mission = replace(config.mission, timeout_s=min(config.mission.timeout_s, budget_s))
+        if mission != config.mission:
+            config = replace(config, mission=mission)
+        self.log.begin_stage(stage)
+        bar = tqdm(total=int(mission.timeout_s), unit="sim s", disable=not self.progress)
+        try:
+            run = simulate_approach(
+                config,
+                self.plant,
+                self.recorder,
+                bar,
+                self.sensing,
+                self.estimation,
+                self.log,
+                controller=None if self.walking is None else self.walking.controller,
+                resume=resume,
+                hooks=self._watch,
+            )
+        finally:
+            bar.close()
+        # One estimate spans the mission: every stage observes through the first sensing.
+        self.sensing, self.estimation = run.sensing, run.estimation
+        self.stages["estimation"] = run.estimation
+        self.walking = run
+        self.height_m = config.gait.height_m
+        return run
+
+    def _resume(self, crawl: bool) -> ApproachResume | None:
+        """Where an approach begins again: where the robot observes itself. Outside the
+        filter's ellipse the filter's walk goes on from there; inside it, the robot turns to
+        the goal's heading and walks straight to the goal, if that line keeps clear of the
+        manway (else None: no safe way on)."""
+        assert self.watch is not None and self.watch.observation is not None
+        q = self.watch.observation.state.q
+        p = np.array(q[0:2], dtype=float)
+        t, yaw = self.clock(), yaw_of(q)
+        if enforced_barrier(self.config.approach).h(p) >= 0.0:
+            return ApproachResume(t, (float(p[0]), float(p[1])), yaw, "approach", crawl)
+        goal = self.manway.to_world(np.asarray(self.config.approach.mission.goal_m, dtype=float))
+        line = p + np.linspace(0.0, 1.0, 32)[:, None] * (goal - p)
+        if np.any(self.manway.contains(line, margin=_STRAIGHT_LINE_CLEARANCE_M)):
+            return None
+        return ApproachResume(t, (float(p[0]), float(p[1])), yaw, "turn", crawl)
+
+    def approach(self, budget_s: float) -> Outcome:
+        resume = None
+        if self.walking is not None:
+            resume = self._resume(crawl=False)
+            if resume is None:
+                self.stage = "approach"
+                return self._stop(
+                    FAILED,
+                    "no_safe_reapproach",
+                    "the straight line from where the robot stands to the goal crosses the "
+                    "manway, inside the filter's ellipse",
+                )
+        run = self._walk("approach", self.config.approach, budget_s, resume)
+        self.stages["approach"] = run
+        self._keep("approach", run.metrics)
+        fault = self._fault_or_verdict(run.metrics)
+        if fault is not None:
+            return fault
+        code = (run.metrics["failure_reason"] or {}).get("code")
+        if self.watch is not None and self.watch.replan_failure:
+            if code not in _APPROACH_SAFETY_CODES:
+                return self._stop(REPLAN_FAILED, "replan_failed", self.watch.replan_failure)
+        if run.metrics["success"]:
+            return Outcome(ARRIVED, "at rest at the goal")
+        return self._verdict(run.metrics, run.loop.stop is not None)
+
+    def gather(self, budget_s: float) -> Outcome:
+        assert self.walking is not None and self.sensing is not None
+        assert self.estimation is not None
+        spec = self.config.gather
+        if budget_s < spec.timeout_s:
+            spec = replace(spec, timeout_s=budget_s)
+        self.log.begin_stage("gather")
+        (watch,) = self._watch()
+        metrics = _gather(
+            self.plant,
+            self.walking.controller,
+            self.plan,
+            self.robot,
+            spec,
+            self.recorder,
+            self.sensing,
+            self.estimation,
+            self.log,
+            watch,
+        )
+        crawl = self.walking.controller.locomotion.gaits["crawl"]
+        assert isinstance(crawl, Crawl)
+        self.height_m = gather_command(self.plan, self.robot, crawl).height
+        self._keep("gather", metrics)
+        fault = self._fault_or_verdict(metrics)
+        if fault is not None:
+            return fault
+        if metrics["success"]:
+            return Outcome(GATHERED, "every foot where the plan starts, standing")
+        reason = metrics["failure_reason"]
+        if reason["code"] in _GATHER_RETRY_CODES:
+            self.failure = reason
+            return Outcome(GATHER_FAILED, reason["detail"])
+        return self._verdict(metrics, True)
+
+    def back_off(self, budget_s: float) -> Outcome:
+        """The crawl walks the base ``mission.back_off_m`` straight away from the manway's
+        centre (a resumed approach whose goal is there, the heading kept), then stands."""
+        assert self.watch is not None and self.watch.observation is not None
+        p = np.array(self.watch.observation.state.q[0:2], dtype=float)
+        away = p - self.manway.center_array
+        target = p + self.config.mission.back_off_m * away / np.linalg.norm(away)
+        local = self.manway.to_local(target)
+        approach = self.config.approach
+        config = replace(
+            approach, mission=replace(approach.mission, goal_m=(float(local[0]), float(local[1])))
+        )
+        yaw = yaw_of(self.watch.observation.state.q)
+        resume = ApproachResume(self.clock(), (float(p[0]), float(p[1])), yaw, "turn", True)
+        run = self._walk("back_off", config, budget_s, resume)
+        self._keep("back_off", run.metrics)
+        fault = self._fault_or_verdict(run.metrics)
+        if fault is not None:
+            return fault
+        if run.metrics["success"]:
+            return Outcome(BACKED_OFF, f"{self.config.mission.back_off_m} m back, at rest")
+        return self._verdict(run.metrics, run.loop.stop is not None)
+
+    def _track(self, stage: str, plan: TransitionPlan, config: TransitionRunConfig) -> Outcome:
+        assert self.sensing is not None and self.estimation is not None
+        self.log.begin_stage(stage)
+        self.walking = None
+        run = track(
+            self.plant,
+            self.scene,
+            plan,
+            config,
+            self.recorder,
+            self.progress,
+            self.sensing,
+            self.estimation,
+            self.log,
+        )
+        self.stages[stage] = run
+        self._keep(stage, run.metrics)
+        self.watch = None
+        longest = int(run.metrics.get("qp_failures_max_consecutive", 0))
+        if longest >= self.config.mission.max_qp_failures:
+            return self._stop(
+                FAULT,
+                "qp_failed",
+                f"the whole-body QP failed {longest} ticks in a row "
+                f"(mission.max_qp_failures = {self.config.mission.max_qp_failures})",
+            )
+        if run.metrics["success"]:
+            return Outcome(LANDED if stage == "descent" else CLIMBED, "four feet on the tray")
+        return self._verdict(run.metrics, True)
+
+    def descend(self, budget_s: float) -> Outcome:
+        tracking = replace(self.config.descent.tracking, settle_s=self.config.gather.settle_s)
+        return self._track("descent", self.plan, replace(self.config.descent, tracking=tracking))
+
+    def ascend(self, budget_s: float) -> Outcome:
+        assert self.up is not None
+        return self._track("ascent", self.up, self.config.ascent)
+
+    def safe_stop(self, outcome: Outcome | None) -> None:
+        """Stand still on four feet: after a walking stage, the running crawl brought to rest
+        (zero command, the crawl held) within ``mission.safe_stop_s``; after a fall there is
+        nothing to stand on, and on a plan the tracker's own stop holds where it is."""
+        stop: dict[str, Any] = {"after": self.stage, "standing": False, "duration_s": 0.0}
+        fell = self.failure is not None and self.failure["code"] == "fell"
+        if self.walking is not None and self.stage in _WALKING and not fell:
+            assert self.sensing is not None and self.estimation is not None
+            controller = self.walking.controller
+            policy = WalkingPolicy(
+                controller,
+                ConstantCommand(Command(height=self.height_m)),
+                h_gait=-1.0,
+                replanner=self.walking.replanner,
+                height_m=self.height_m,
+            )
+            crawl = controller.locomotion.gaits["crawl"]
+            assert isinstance(crawl, Crawl)
+            self.log.begin_stage("safe_stop")
+            start = self.clock()
+            (watch,) = self._watch()
+            loop = simulate(
+                self.plant,
+                policy,
+                self.sensing,
+                int(round(self.config.mission.safe_stop_s / _TICK_S)),
+                hooks=(FallMonitor(), self.estimation, self.log, watch, _StandEnd(crawl)),
+                recorder=self.recorder,
+            )
+            stop.update(
+                standing=loop.stop is not None and loop.stop.kind == "done",
+                duration_s=self.clock() - start,
+                fell=loop.fell,
+                fall_reason=loop.fall_reason,
+                qp_fault=watch.qp_fault,
+            )
+        self.metrics["safe_stop"] = stop
+
+
 def run_descent(
     config: DescentConfig,
     out_dir: Path | None = None,
     progress: bool = False,
     plant: MuJoCoPlant | None = None,
 ) -> RunResult:
-    """Approach, gather, descend (and climb back) in one plant; with ``out_dir``, write
+    """Approach, gather, descend (and climb back) in one plant, run by the mission state
+    machine (:data:`~manway.mission.MAIN_JOB`, docs/mission.md); with ``out_dir``, write
     fig8.png (the approach), fig6.png (the descent), fig6_up.png (the ascent), estimation.png,
     replay.npz and run.mp4. ``plant`` (default: the nominal one on the approach's column) is
     where it runs: a campaign passes a perturbed one, whose column's spacing picks the plans."""
-    from tqdm import tqdm
-
     column = approach_column(config.approach) if plant is None else plant.column
     plan = descent_plan(config, column.spacing_m)
     up = ascent_plan(config, plan, column.spacing_m) if config.climb_back else None
@@ -352,96 +780,99 @@ def run_descent(
         plant = MuJoCoPlant(column=column)
     plant.reset()
     scene = SceneTruth(plant, column)
-    robot = RobotModel()
     output = config.approach.output
     video = out_dir / "run.mp4" if out_dir is not None and output.video else None
     recorder = None
     if video is not None:
         scene.see_through_upper_tray()
         recorder = Recorder(plant.model, video, fps=output.fps)
-    metrics: dict[str, Any] = {"success": False, "failed_stage": "", "failure_reason": None}
     dt = plant.config.control_dt_s
-    # One replay for the whole mission, sized for every stage's budget.
+    m = config.mission
+    # One replay for the whole mission, sized for every attempt's budget.
+    walks = m.approach_attempts + m.gather_attempts - 1
     log = RunLog(
         plant,
-        approach_ticks(config.approach, plant)
-        + int(round(config.gather.timeout_s / dt))
+        walks * approach_ticks(config.approach, plant)
+        + m.gather_attempts * int(round(config.gather.timeout_s / dt))
         + track_ticks(plan, config.descent, dt)
-        + (track_ticks(up, config.ascent, dt) if up is not None else 0),
+        + (track_ticks(up, config.ascent, dt) if up is not None else 0)
+        + int(round(m.safe_stop_s / dt)),
     )
-    stages: dict[str, Any] = {"replay": log}
+    job = _MainJob(config, plant, scene, plan, up, recorder, log, progress)
+    machine = MissionMachine(
+        MAIN_JOB,
+        handlers={
+            "approach": job.approach,
+            "gather": job.gather,
+            "back_off": job.back_off,
+            "descend": job.descend,
+            "ascend": job.ascend,
+        },
+        timeouts_s=m.timeout_s.by_state(),
+        attempts={"re_approach": m.approach_attempts - 1, "back_off": m.gather_attempts - 1},
+        guards={"climb_back": lambda: up is not None},
+        clock=job.clock,
+        on_enter={"safe_stop": job.safe_stop},
+    )
     try:
-        bar = tqdm(total=int(config.approach.mission.timeout_s), unit="sim s", disable=not progress)
-        log.begin_stage("approach")
-        try:
-            approach = simulate_approach(config.approach, plant, recorder, bar, run_log=log)
-        finally:
-            bar.close()
-        stages["approach"] = approach
-        # One estimate spans the mission: every stage observes through the approach's sensing.
-        sensing, estimation = approach.sensing, approach.estimation
-        stages["estimation"] = estimation
-        metrics["approach"] = approach.metrics
-        if not metrics["approach"]["success"]:
-            return _finish(metrics, "approach", out_dir, stages, video)
-        log.begin_stage("gather")
-        metrics["gather"] = _gather(
-            plant,
-            approach.controller,
-            plan,
-            robot,
-            config.gather,
-            recorder,
-            sensing,
-            estimation,
-            log,
-        )
-        if not metrics["gather"]["success"]:
-            return _finish(metrics, "gather", out_dir, stages, video)
-        tracking = replace(config.descent.tracking, settle_s=config.gather.settle_s)
-        stage = replace(config.descent, tracking=tracking)
-        log.begin_stage("descent")
-        stages["descent"] = track(
-            plant, scene, plan, stage, recorder, progress, sensing, estimation, log
-        )
-        metrics["descent"] = stages["descent"].metrics
-        if not metrics["descent"]["success"]:
-            return _finish(metrics, "descent", out_dir, stages, video)
-        if up is not None:
-            log.begin_stage("ascent")
-            stages["ascent"] = track(
-                plant, scene, up, config.ascent, recorder, progress, sensing, estimation, log
-            )
-            metrics["ascent"] = stages["ascent"].metrics
-            if not metrics["ascent"]["success"]:
-                return _finish(metrics, "ascent", out_dir, stages, video)
-        metrics["success"] = True
-        return _finish(metrics, "", out_dir, stages, video)
+        record = machine.run()
     finally:
         if recorder is not None:
             recorder.close()
+    metrics: dict[str, Any] = {
+        "success": False,
+        "failed_stage": "",
+        "failure_reason": None,
+        **job.metrics,
+        "state_transitions": [change.as_dict() for change in record.changes],
+        "recoveries": record.recoveries,
+        "earlier_attempts": job.earlier,
+    }
+    # Success: the mission ended in done, and so every stage's last verdict was good.
+    metrics["success"] = record.final == "done" and all(
+        metrics[name]["success"] for name in _STAGES if name in metrics
+    )
+    failed_stage = "" if metrics["success"] else job.stage
+    reason = job.failure
+    if reason is None and record.last_outcome is not None and not metrics["success"]:
+        # The machine's own timeout cut a stage whose verdict was good.
+        reason = failure(TIMEOUT, record.last_outcome.detail)
+    return _finish(metrics, failed_stage, out_dir, job.stages, video, reason)
 
 
 def run_safety(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The mission's safety figures at the top of its metrics, over the stages that ran: the
-    approach's feet on and over the manway and its least h_path on both ellipses (the stages
-    after it stand at or pass through the hole by plan, checked by their own clearances), a
+    """The mission's safety figures at the top of its metrics, over every stage that ran and
+    every attempt of it (``earlier_attempts``; a back-off is a walk by the manway too): the
+    walks' feet on and over the manway and their least h_path on both ellipses (the stages
+    after them stand at or pass through the hole by plan, checked by their own clearances), a
     fall in any stage, and the transitions' least clearance to the manway's edges (None if
     none ran). A campaign and a reader judge the run on these."""
-    approach = metrics.get("approach", {})
-    ran = [metrics[name] for name in _STAGES if name in metrics]
+    earlier = metrics.get("earlier_attempts", {})
+
+    def attempts(name: str) -> list[dict[str, Any]]:
+        return [*earlier.get(name, []), *([metrics[name]] if name in metrics else [])]
+
+    walks = attempts("approach") + attempts("back_off")
+    ran = [m for name in (*_STAGES, "back_off") for m in attempts(name)]
     codes = [(stage.get("failure_reason") or {}).get("code") for stage in ran]
     clearances = [
-        metrics[name]["min_clearance_to_manway_edges_m"]
+        m["min_clearance_to_manway_edges_m"]
         for name in ("descent", "ascent")
-        if name in metrics
+        for m in attempts(name)
     ]
+
+    def least(key: str) -> float | None:
+        values = [w[key] for w in walks if w.get(key) is not None]
+        return min(values) if values else None
+
     return {
-        "touchdowns_in_manway": int(approach.get("touchdowns_in_manway", 0)),
-        "feet_into_manway": int(approach.get("feet_into_manway", 0)),
-        "min_h_path_paper": approach.get("min_h_path_paper"),
-        "min_h_path_enforced": approach.get("min_h_path_enforced"),
-        "fell": any(bool(stage.get("fell")) for stage in ran) or "fell" in codes,
+        "touchdowns_in_manway": sum(int(w.get("touchdowns_in_manway", 0)) for w in walks),
+        "feet_into_manway": sum(int(w.get("feet_into_manway", 0)) for w in walks),
+        "min_h_path_paper": least("min_h_path_paper"),
+        "min_h_path_enforced": least("min_h_path_enforced"),
+        "fell": any(bool(stage.get("fell")) for stage in ran)
+        or "fell" in codes
+        or bool(metrics.get("safe_stop", {}).get("fell")),
         "min_clearance_to_manway_edges_m": min(clearances) if clearances else None,
     }
 
@@ -452,20 +883,22 @@ def _finish(
     out_dir: Path | None,
     stages: dict[str, Any],
     video: Path | None,
+    reason: dict[str, str] | None = None,
 ) -> RunResult:
-    """The verdict (the failed stage's code, its sentence prefixed by the stage), the figures
-    of the stages that ran (with ``out_dir``), and the result."""
-    reason = ""
+    """The verdict (the failure the mission stopped on, default the failed stage's: its code,
+    its sentence prefixed by the stage), the figures of the stages that ran (with
+    ``out_dir``), and the result."""
+    sentence = ""
     metrics.update(stages["estimation"].metrics(_TICK_S) if "estimation" in stages else {})
     metrics.update(run_safety(metrics))
     if failed_stage:
-        failure = metrics[failed_stage]["failure_reason"]
+        failure = reason if reason is not None else metrics[failed_stage]["failure_reason"]
         metrics["failed_stage"] = failed_stage
         metrics["failure_reason"] = {
             "code": failure["code"],
             "detail": f"{failed_stage}: {failure['detail']}",
         }
-        reason = f"{failure['code']}: {failed_stage}: {failure['detail']}"
+        sentence = f"{failure['code']}: {failed_stage}: {failure['detail']}"
     figures: list[Path] = []
     if out_dir is not None:
         from manway.experiments.figures import plot_fig6, plot_fig8
@@ -480,4 +913,4 @@ def _finish(
                 plot_fig6(stages[name], RobotModel(), out_dir / figure)
                 figures.append(out_dir / figure)
     success = bool(metrics["success"])
-    return RunResult("descent", success, metrics, tuple(figures), video, reason, stages)
+    return RunResult("descent", success, metrics, tuple(figures), video, sentence, stages)
