@@ -86,7 +86,11 @@ class ManwayFix:
 
     def read(self, plant: MuJoCoPlant) -> ManwayFixReading | None:
         """The fix taken now, if one is due and seen."""
-        return self.measure(plant.state().q, float(plant.data.time))
+        t = float(plant.data.time)
+        if t + 1e-9 < self._next_t_s:
+            # measure() would return at once: the plant's state (its conversion) is not needed.
+            return None
+        return self.measure(plant.state().q, t)
 
     def measure(self, q: np.ndarray, t: float) -> ManwayFixReading | None:
         """The fix of a base at the true Pinocchio configuration ``q`` at time ``t`` (s)."""

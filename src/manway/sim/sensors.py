@@ -138,7 +138,10 @@ class A1Sensors:
         c, rng, dt = self.config, self._rng, self._dt_s
         d = plant.data
         white, walk = 1.0 / math.sqrt(dt), math.sqrt(dt)
-        draw = rng.standard_normal(12)
+        n, feet = len(ACTUATED_JOINTS), len(FEET)
+        # One call for the tick's draws: the generator's stream is the same as drawing the
+        # IMU's 12, the joint velocities' n, the torques' n and the feet's 4 one by one.
+        draw = rng.standard_normal(12 + 2 * n + feet)
         self.gyro_bias_radps += c.gyro_bias_walk_radps2_per_rthz * walk * draw[0:3]
         self.accel_bias_mps2 += c.accel_bias_walk_mps3_per_rthz * walk * draw[3:6]
         r = d.xmat[self._trunk].reshape(3, 3)
@@ -150,11 +153,10 @@ class A1Sensors:
         q = d.qpos[self._qpos]
         step = c.encoder_step_rad
         q = np.round(q / step) * step if step > 0.0 else q.copy()
-        n = len(ACTUATED_JOINTS)
-        dq = d.qvel[self._qvel] + c.dq_noise_radps * rng.standard_normal(n)
-        tau = d.actuator_force[self._actuators] + c.tau_noise_nm * rng.standard_normal(n)
+        dq = d.qvel[self._qvel] + c.dq_noise_radps * draw[12 : 12 + n]
+        tau = d.actuator_force[self._actuators] + c.tau_noise_nm * draw[12 + n : 12 + 2 * n]
         force = self._foot_normal_forces(plant)
-        force += c.foot_force_offset_n + c.foot_force_noise_n * rng.standard_normal(len(FEET))
+        force += c.foot_force_offset_n + c.foot_force_noise_n * draw[12 + 2 * n :]
         return LowState(
             t_s=float(d.time),
             gyro_radps=gyro,
