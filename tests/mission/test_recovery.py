@@ -107,6 +107,9 @@ def test_a_replan_give_up_and_a_failed_gather_are_recovered_and_the_mission_succ
     ]
     assert m["recoveries"] == {"back_off": 1, "re_approach": 1}
     assert len(given_up) == 1 and len(gathers) == 2
+    # Four walks by the manway on one controller: two approaches, the back-off, the walk back.
+    walks = result.details["walks"]
+    assert len(walks) == 4 and len({id(w.controller) for w in walks}) == 1
     assert m["state_transitions"][1]["cause"].startswith("no safe foothold")
     # The re-approach began where the first one stopped, not at the start.
     assert m["earlier_attempts"]["approach"][0]["sim_duration_s"] < 4.0

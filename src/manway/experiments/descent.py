@@ -172,7 +172,7 @@ class MissionConfig:
     gather_attempts: int = 3
     back_off_m: float = 0.15
     max_qp_failures: int = 50
-    safe_stop_s: float = 5.0
+    safe_stop_s: float = 8.0
     timeout_s: StateTimeoutsConfig = field(default_factory=StateTimeoutsConfig)
 
     def __post_init__(self) -> None:
@@ -468,7 +468,8 @@ class _MainJob:
     """The main job's stages on one plant, as the mission machine's handlers: each runs its
     stage in closed loop from where the robot stands, keeps its metrics, and answers how it
     ended (:class:`~manway.mission.Outcome`). One sensing estimate, one walking controller and
-    one replay span the stages."""
+    one replay span the stages. :attr:`stages` (the result's ``details``) holds the last run
+    of each stage by name and, under ``"walks"``, every approach and back-off in order."""
 
     def __init__(
         self,
@@ -575,6 +576,8 @@ class _MainJob:
         # One estimate spans the mission: every stage observes through the first sensing.
         self.sensing, self.estimation = run.sensing, run.estimation
         self.stages["estimation"] = run.estimation
+        # Every walk by the manway, in order, for a scorer of all their footholds.
+        self.stages.setdefault("walks", []).append(run)
         self.walking = run
         self.height_m = config.gait.height_m
         return run
