@@ -27,12 +27,16 @@ tail, and the CPU time shows it. Floors measured in the same run, on the same st
 - MuJoCo: the plant's 8 physics steps per tick, as wall time per simulated second.
 
 Closed loop, per trajectory: a fresh plant and policy (the default backend, no recording, video
-off) through :func:`simulate`, timed whole: the real-time factor (simulated over wall time, and
-over the process's CPU time), the share of the plant, of the policy and of the rest (sensing),
-the MuJoCo floor of the same run (its plant steps, and a plant stepped idle with zero torque for
-as long), and Python's garbage collections during the loop (count and longest, per generation).
-The process is single-threaded (BLAS threads 1: ``OPENBLAS_NUM_THREADS=1``), so it runs on one
-core.
+off) through :func:`simulate` with the experiments' default sensing (the A1's simulated sensors,
+the contact detector and the Kalman filter, the manway fix where the trajectory has a manway),
+timed whole: the real-time factor (simulated over wall time, and over the process's CPU time),
+the share of the plant (of it MuJoCo's own ``mj_step``, by its timer), of the policy, of the
+sensing's compute and of the rest (the sensor model, the fix, the loop), the robot's tick
+(policy + sensing's compute, ``LoopResult.tick_s``), and Python's garbage collections during the
+loop (count and longest, per generation). The recordings are frozen out of the collector's reach
+(``gc.freeze``) once made, so that a collection during a timed replay traverses what a
+controller holds; the replays report the collections they saw. The process is single-threaded
+(BLAS threads 1: ``OPENBLAS_NUM_THREADS=1``), so it runs on one core.
 
     python benchmarks/realtime.py [--seconds 4] [--passes 3]
         [--only trot,crawl,switch,approach,down,up] [--approach-seconds 8]
@@ -62,13 +66,15 @@ from manway.experiments import load_experiment
 from manway.experiments.approach import ApproachMission, approach_column
 from manway.experiments.transition import column_for
 from manway.experiments.walk import open_column
+from manway.geometry import Manway
 from manway.locomotion import Command, a1_legs
 from manway.robot import STANDING_HEIGHT_M, RobotModel
 from manway.safety import ReachableReplanner
 from manway.sim.loop import LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant
-from manway.sim.sensing import IdealSensing
+from manway.sim.sensing import SensingConfig, make_sensing
 from manway.transition import load_default_plan
+from manway.transition.poses import TransitionGeometry
 from manway.transition.tracking import PlanTracker, TrackingConfig
 from manway.types import MotorCommand, Observation, RobotState
 
@@ -82,6 +88,8 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: The solver the closed-loop real-time factor is measured with: the default.
 DEFAULT_SOLVER = ControllerConfig().wbc.solver
 APPROACH_TOML = Path(__file__).resolve().parents[1] / "experiments" / "approach.toml"
+#: One model for the sensing of every run (its estimator and detector).
+ROBOT = RobotModel()
 
 
 class Policy(Protocol):
@@ -102,7 +110,8 @@ class Recording:
     setup: make_backend's arguments after the name (P, g, K, lower, upper, n_eq, pattern,
     settings); problems: per tick, g, the values of K inside ``pattern``, lower, upper;
     plant_s: wall time of each tick's plant step (8 physics steps), s; plant: a factory of the
-    trajectory's plant at its start, for the closed-loop runs.
+    trajectory's plant at its start, for the closed-loop runs; manway: the map the sensing's
+    manway fix is matched to (None: no manway, no fix).
     """
 
     name: str
@@ -113,6 +122,7 @@ class Recording:
     policy: Callable[[str], Policy]
     plant: Callable[[], MuJoCoPlant]
     ticks: int
+    manway: Manway | None
 
     def problem(self, k: int, K: np.ndarray) -> tuple[np.ndarray, ...]:
         """Tick k's (g, K, lower, upper), K written into the buffer ``K``."""
@@ -309,18 +319,24 @@ def _collections(out: list[tuple[int, float]]) -> Iterator[None]:
 
 
 def _run(
-    plant: MuJoCoPlant, policy: Policy, ticks: int, observations: list | None
+    plant: MuJoCoPlant,
+    policy: Policy,
+    ticks: int,
+    observations: list | None,
+    manway: Manway | None,
 ) -> tuple[LoopResult, list[float], list[tuple[int, float]], float]:
-    """The loop as every experiment runs it (ideal sensing, no video): its result, the plant
-    steps' wall times, the collections, and the process CPU time of the whole loop (s)."""
+    """The loop as every experiment runs it (the default, estimated sensing; no video): its
+    result, the plant steps' wall times, the collections, and the process CPU time of the
+    whole loop (s)."""
     plant_s: list[float] = []
     collections: list[tuple[int, float]] = []
+    sensing = make_sensing(SensingConfig(), plant, manway, robot=ROBOT)
     with _timed_plant(plant, plant_s), _collections(collections):
         cpu = time.process_time()
         loop = simulate(
             plant,
             _Observed(policy, observations),
-            IdealSensing(plant),
+            sensing,
             ticks,
             (_UntilDone(policy),),
         )
@@ -334,6 +350,7 @@ def record(
     policy: Callable[[str], Policy],
     ticks: int,
     solver: str,
+    manway: Manway | None = None,
 ) -> Recording:
     """Run ``policy(solver)`` in a new plant for ``ticks`` or until it is done, recording."""
     setup: list = []
@@ -341,11 +358,23 @@ def record(
     with _recording(setup, problems):
         controller = policy(solver)
     observations: list[Observation] = []
-    _, plant_s, _, _ = _run(make_plant(), controller, ticks, observations)
+    _, plant_s, _, _ = _run(make_plant(), controller, ticks, observations, manway)
     # The loop observes once more after its last step; the policy never saw that observation.
     observations = observations[: len(problems)]
+    # The recording is long-lived: out of the collector's reach, so that a collection inside a
+    # timed tick traverses what a controller holds, not the benchmark's recordings.
+    gc.collect()
+    gc.freeze()
     return Recording(
-        name, observations, setup[0], problems, np.array(plant_s), policy, make_plant, ticks
+        name,
+        observations,
+        setup[0],
+        problems,
+        np.array(plant_s),
+        policy,
+        make_plant,
+        ticks,
+        manway,
     )
 
 
@@ -391,6 +420,7 @@ def trajectories(
                 _approaching(robot, config),
                 int(round(approach_seconds * 1000)),
                 solver,
+                config.manway.manway(),
             ),
         )
     for direction in ("down", "up"):
@@ -405,7 +435,11 @@ def trajectories(
             policy = _tracking(robot, plan)
             label = f"transition {direction} ({plan.duration_s:.1f} s plan)"
             # Up to 2 s more than the plan for the clock's waits at touch-downs.
-            yield label, record(direction, transition_plant, policy, plan.t.size + 2000, solver)
+            manway = TransitionGeometry.from_dict(plan.metadata["geometry"]).manway
+            yield (
+                label,
+                record(direction, transition_plant, policy, plan.t.size + 2000, solver, manway),
+            )
 
 
 # --------------------------------------------------------------------------------- time
@@ -442,13 +476,20 @@ def _time_ticks_and_controller(
     n = len(rec.observations)
     wall, cpu, inner = np.empty(n), np.empty(n), np.full(n, np.nan)
     failed = 0
-    for k, observation in enumerate(rec.observations):
-        w0, c0 = time.perf_counter(), time.thread_time()
-        _, info = controller.step(observation)
-        cpu[k] = time.thread_time() - c0
-        wall[k] = time.perf_counter() - w0
-        failed += not info.wbc.ok  # type: ignore[attr-defined]
-        inner[k] = getattr(info, "tick_s", np.nan)
+    collections: list[tuple[int, float]] = []
+    with _collections(collections):
+        for k, observation in enumerate(rec.observations):
+            w0, c0 = time.perf_counter(), time.thread_time()
+            _, info = controller.step(observation)
+            cpu[k] = time.thread_time() - c0
+            wall[k] = time.perf_counter() - w0
+            failed += not info.wbc.ok  # type: ignore[attr-defined]
+            inner[k] = getattr(info, "tick_s", np.nan)
+    if collections:
+        print(
+            f"  ({solver}: {len(collections)} garbage collections during the replay, longest "
+            f"{max(d for _, d in collections) * 1e3:.2f} ms)"
+        )
     return wall, cpu, failed, inner
 
 
@@ -492,15 +533,17 @@ def _cold_floor(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True)
 class ClosedLoop:
     """One closed-loop run, s: simulated, wall, process CPU; the plant's steps, the policy's
-    steps (the loop's own timing), MuJoCo's physics alone on a plant at rest for as many ticks;
-    the collections (generation, duration s) and the policy's per-tick wall times."""
+    steps and the sensing's compute (the loop's own timing), MuJoCo's physics alone (its own
+    mj_step timer over the run's steps); the collections (generation, duration s) and the
+    robot's per-tick compute (policy + sensing) wall times."""
 
     simulated_s: float
     wall_s: float
     cpu_s: float
     plant_s: float
     policy_s: float
-    idle_plant_s: float
+    sensing_s: float
+    mujoco_s: float
     collections: list[tuple[int, float]]
     ticks_s: np.ndarray
 
@@ -514,31 +557,29 @@ class ClosedLoop:
 
 
 def closed_loop(rec: Recording) -> ClosedLoop:
-    """A fresh plant and policy (the default backend) through :func:`simulate`, timed whole,
-    and the idle-plant floor right after it."""
+    """A fresh plant and policy (the default backend) through :func:`simulate`, timed whole."""
     plant = rec.plant()
-    loop, plant_s, collections, cpu = _run(plant, rec.policy(DEFAULT_SOLVER), rec.ticks, None)
-    # MuJoCo alone: the physics steps of a plant at rest, without the plant's own Python.
-    idle = rec.plant()
-    start = time.perf_counter()
-    for _ in range(loop.ticks):
-        mujoco.mj_step(idle.model, idle.data, nstep=idle.config.substeps)
-    idle_s = time.perf_counter() - start
+    step_timer = plant.data.timer[int(mujoco.mjtTimer.mjTIMER_STEP)]
+    step_timer.duration, step_timer.number = 0.0, 0
+    loop, plant_s, collections, cpu = _run(
+        plant, rec.policy(DEFAULT_SOLVER), rec.ticks, None, rec.manway
+    )
     return ClosedLoop(
         simulated_s=loop.ticks * plant.config.control_dt_s,
         wall_s=loop.wall_s,
         cpu_s=cpu,
         plant_s=float(np.sum(plant_s)),
         policy_s=float(np.sum(loop.policy_s)),
-        idle_plant_s=idle_s,
+        sensing_s=float(np.sum(loop.sensing_s)),
+        mujoco_s=float(step_timer.duration),
         collections=collections,
-        ticks_s=loop.policy_s,
+        ticks_s=loop.tick_s,
     )
 
 
 def _closed_loop_lines(run: ClosedLoop) -> list[str]:
     per = 1.0 / run.simulated_s
-    rest = run.wall_s - run.plant_s - run.policy_s
+    rest = run.wall_s - run.plant_s - run.policy_s - run.sensing_s
     p50, p99, peak, over = _stats(run.ticks_s)
     by_generation = []
     for generation in (0, 1, 2):
@@ -546,16 +587,17 @@ def _closed_loop_lines(run: ClosedLoop) -> list[str]:
         longest = f", longest {max(times) * 1e3:.2f} ms" if times else ""
         by_generation.append(f"gen {generation}: {len(times)}{longest}")
     return [
-        f"closed loop ({DEFAULT_SOLVER}, ideal sensing, video off): {run.simulated_s:.1f} s "
+        f"closed loop ({DEFAULT_SOLVER}, estimated sensing, video off): {run.simulated_s:.1f} s "
         f"simulated in {run.wall_s:.2f} s wall = {run.real_time_factor:.2f}x real time "
         f"({run.cpu_real_time_factor:.2f}x on the process's CPU time)",
-        f"  per simulated s: plant {run.plant_s * per:.3f} s (of it MuJoCo's physics alone, at "
-        f"rest: {run.idle_plant_s * per:.3f} s), policy {run.policy_s * per:.3f} s, sensing and "
-        f"loop {rest * per:.3f} s; the plant alone would allow "
-        f"{run.simulated_s / run.plant_s:.1f}x, MuJoCo alone "
-        f"{run.simulated_s / run.idle_plant_s:.1f}x",
-        f"  policy step in the loop, wall ms: p50 {p50:.3f}, p99 {p99:.3f}, max {peak:.3f}, "
-        f"{over} over 1 ms; garbage collections {'; '.join(by_generation)}",
+        f"  per simulated s: plant {run.plant_s * per:.3f} s (of it MuJoCo's mj_step "
+        f"{run.mujoco_s * per:.3f} s), policy {run.policy_s * per:.3f} s, sensing's compute "
+        f"{run.sensing_s * per:.3f} s, the rest (sensor model, fix, loop) {rest * per:.3f} s; "
+        f"the plant alone would allow {run.simulated_s / run.plant_s:.1f}x, MuJoCo alone "
+        f"{run.simulated_s / run.mujoco_s:.1f}x",
+        f"  the robot's tick in the loop (policy + sensing's compute), wall ms: p50 {p50:.3f}, "
+        f"p99 {p99:.3f}, max {peak:.3f}, {over} over 1 ms; garbage collections "
+        f"{'; '.join(by_generation)}",
     ]
 
 
@@ -676,7 +718,7 @@ def main() -> None:
         print(
             f"{name:12s}{run.real_time_factor:6.2f}x /{run.cpu_real_time_factor:6.2f}x  "
             f"(plant alone {run.simulated_s / run.plant_s:.1f}x, MuJoCo alone "
-            f"{run.simulated_s / run.idle_plant_s:.1f}x){verdict}"
+            f"{run.simulated_s / run.mujoco_s:.1f}x){verdict}"
         )
 
 
