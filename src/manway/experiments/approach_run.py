@@ -249,10 +249,11 @@ def approach_metrics(run: ApproachRun) -> dict[str, Any]:
     in_manway = [
         td for td in sc.touchdowns if mission.manway.contains(td[2][:2]) or td[2][2] < -0.05
     ]
+    # A resumed approach drives a controller that walked before it: its own switches only.
     switches = [
         [float(d.t), d.from_gait, d.to_gait]
         for d in run.controller.locomotion.log
-        if d.event == "switch"
+        if d.event == "switch" and d.t >= sc.t[0]
     ]
     records = run.replanner.records if run.replanner is not None else []
     metrics: dict[str, Any] = {
