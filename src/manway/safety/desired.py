@@ -24,7 +24,7 @@ __all__ = ["SaturatedP", "SaturatedPD", "TangentialTieBreak", "saturate"]
 def saturate(u: np.ndarray, limit: float) -> np.ndarray:
     """sat(u, m) = u min(1, m / |u|): scales each (..., 2) vector to norm <= m, keeps direction."""
     u = np.asarray(u, dtype=float)
-    if u.shape == (2,):
+    if u.shape == (2,) and isinstance(limit, int | float):
         ux, uy = u.tolist()
         single = _saturate2(ux, uy, limit)
         if single is not None:
