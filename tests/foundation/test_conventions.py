@@ -6,7 +6,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from manway.robot.conventions import base_rotation, roll_pitch, yaw_of
+from manway.robot.conventions import (
+    base_rotation,
+    quat_wxyz_to_xyzw,
+    quat_xyzw_to_wxyz,
+    roll_pitch,
+    yaw_of,
+)
 
 
 def _q_of(rotation: np.ndarray) -> np.ndarray:
@@ -57,3 +63,19 @@ def test_pitch_at_the_gimbal_lock_is_clipped_not_nan():
         rotation = pin.rpy.rpyToMatrix(rng.uniform(-3, 3), sign * math.pi / 2, rng.uniform(-3, 3))
         roll, pitch = roll_pitch(_q_of(rotation))
         assert math.isfinite(roll) and pitch == pytest.approx(sign * math.pi / 2, abs=1e-6)
+
+
+def test_quaternion_orders_round_trip_and_agree_with_pinocchio():
+    """MuJoCo's w-first and Pinocchio's w-last orders, one quaternion and a batch: each
+    reorder inverts the other, and the rotation of the reordered one is Pinocchio's."""
+    rng = np.random.default_rng(3)
+    batch = rng.normal(size=(6, 4))
+    batch /= np.linalg.norm(batch, axis=1, keepdims=True)
+    np.testing.assert_array_equal(quat_xyzw_to_wxyz(quat_wxyz_to_xyzw(batch)), batch)
+    for wxyz in batch:
+        xyzw = quat_wxyz_to_xyzw(wxyz)
+        assert xyzw[3] == wxyz[0] and (xyzw[:3] == wxyz[1:]).all()
+        q = np.zeros(7)
+        q[3:7] = xyzw
+        expected = pin.Quaternion(*wxyz).toRotationMatrix()  # Eigen's constructor: w first
+        np.testing.assert_allclose(base_rotation(q), expected, atol=1e-12)

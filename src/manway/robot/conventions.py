@@ -41,14 +41,18 @@ __all__ = [
 ]
 
 
+# The reorders are one concatenation: np.roll costs several times as much, and the plant
+# converts its state every tick.
 def quat_wxyz_to_xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
     """MuJoCo's (w, x, y, z) quaternion in Pinocchio's (x, y, z, w) order."""
-    return np.roll(np.asarray(quat_wxyz, dtype=float), -1, axis=-1)
+    q = np.asarray(quat_wxyz, dtype=float)
+    return np.concatenate((q[..., 1:], q[..., :1]), axis=-1)
 
 
 def quat_xyzw_to_wxyz(quat_xyzw: np.ndarray) -> np.ndarray:
     """Pinocchio's (x, y, z, w) quaternion in MuJoCo's (w, x, y, z) order."""
-    return np.roll(np.asarray(quat_xyzw, dtype=float), 1, axis=-1)
+    q = np.asarray(quat_xyzw, dtype=float)
+    return np.concatenate((q[..., 3:], q[..., :3]), axis=-1)
 
 
 def _rotation_from_wxyz(w: float, x: float, y: float, z: float) -> np.ndarray:
@@ -65,7 +69,8 @@ def _rotation_from_wxyz(w: float, x: float, y: float, z: float) -> np.ndarray:
 
 def base_rotation(q_pin: np.ndarray) -> np.ndarray:
     """Base rotation matrix R (body -> world) from a Pinocchio configuration."""
-    x, y, z, w = q_pin[3:7]
+    # Python floats: arithmetic on numpy scalars costs twice as much.
+    x, y, z, w = np.asarray(q_pin[3:7], dtype=float).tolist()
     return _rotation_from_wxyz(w, x, y, z)
 
 
