@@ -11,8 +11,11 @@ from manway.errors import ConfigError, RenamedKeyError
 from manway.experiments import EXPERIMENTS, load_experiment
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "experiments"
-# campaign.toml is a campaign over experiments (`manway campaign`), not an experiment itself.
-SHIPPED = sorted(p for p in EXPERIMENTS_DIR.glob("*.toml") if p.name != "campaign.toml")
+# A file with a [campaign] table is a campaign over experiments (`manway campaign`), not an
+# experiment itself.
+SHIPPED = sorted(
+    p for p in EXPERIMENTS_DIR.glob("*.toml") if "campaign" not in tomllib.loads(p.read_text())
+)
 APPROACH = EXPERIMENTS_DIR / "approach.toml"
 DESCENT = EXPERIMENTS_DIR / "descent.toml"
 WALK = EXPERIMENTS_DIR / "walk.toml"
