@@ -29,6 +29,7 @@ from manway.locomotion import (
     SelectorConfig,
     TrotConfig,
     a1_legs,
+    arm_pose_q,
     joint_targets,
 )
 from manway.robot import STANDING_HEIGHT_M, RobotModel, yaw_of
@@ -40,13 +41,23 @@ __all__ = ["CommandSource", "Controller", "ControllerConfig", "TickInfo", "Walki
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Parameters of every layer the controller strings together."""
+    """Parameters of every layer the controller strings together.
+
+    arm_pose: the pose the arm is held in while walking, a name of
+    :data:`~manway.robot.description.ARM_POSES`: "stowed" (folded back over the trunk, the
+    robot 0.48 m tall) or "low" (folded in front of the trunk, 0.38 m: under a tray, where there
+    is 0.438 m of room). The gaits' joint targets hold it and the crawl plans with its CoM.
+    """
 
     wbc: WBCConfig = field(default_factory=WBCConfig)
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
     trot: TrotConfig = field(default_factory=TrotConfig)
     crawl: CrawlConfig = field(default_factory=CrawlConfig)
     selector: SelectorConfig = field(default_factory=SelectorConfig)
+    arm_pose: str = "stowed"
+
+    def __post_init__(self) -> None:
+        arm_pose_q(self.arm_pose, "controller.arm_pose")
 
 
 @dataclass(frozen=True)
@@ -85,8 +96,14 @@ class Controller:
         self.config = config
         self.legs = a1_legs()
         self.locomotion = Locomotion(
-            trot=config.trot, crawl=config.crawl, selector=config.selector, replan=replan
+            trot=config.trot,
+            crawl=config.crawl,
+            selector=config.selector,
+            replan=replan,
+            arm_pose=config.arm_pose,
         )
+        #: The arm's joint targets while walking (ARM_JOINTS order), held at rest.
+        self.arm_q = [float(x) for x in arm_pose_q(config.arm_pose)]
         self.wbc = WholeBodyQP(robot, config.wbc)
         self.impedance = ImpedanceIntegrator(robot, config.impedance)
         self._contacts = np.zeros(5, dtype=bool)
@@ -122,7 +139,7 @@ class Controller:
             None if contact is None else contact[:4],
         )
         locomotion_end = clock()
-        q_d, v_d = joint_targets(reference, self.robot, self.legs)
+        q_d, v_d = joint_targets(reference, self.robot, self.legs, self.arm_q)
         # R^T a for R = R_z(yaw), written out (a 3 x 3 product costs more than the arithmetic).
         c, s = math.cos(reference.base_yaw), math.sin(reference.base_yaw)
         ax, ay, az = reference.base_acceleration_world.tolist()

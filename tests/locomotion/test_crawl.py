@@ -1,6 +1,7 @@
 """The quasi-static crawl, rolled out kinematically (the robot tracks the reference exactly)."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from manway.errors import CommandError, ConfigError
@@ -13,6 +14,7 @@ from manway.locomotion import (
     Locomotion,
     SelectorConfig,
     a1_legs,
+    arm_pose_q,
 )
 from manway.locomotion.reference import yaw_rotation
 from manway.polygon import support_margin
@@ -218,3 +220,18 @@ def test_misuse_raises():
 def test_bad_config_names_the_key(key, value):
     with pytest.raises(ConfigError, match=f"CrawlConfig.{key}"):
         CrawlConfig(**{key: value})
+
+
+@pytest.mark.parametrize("arm_pose", ["stowed", "low"])
+def test_the_crawl_plans_with_the_robots_com_for_its_arm_pose(robot, arm_pose):
+    """The CoM the crawl plans with moves from the stowed robot's by exactly what Pinocchio's
+    centre of mass of the standing robot moves when the arm changes pose (to 0.5 mm)."""
+    q = robot.standing_q.copy()
+    arm = robot.actuated_q_index[12:]
+    stowed_com = pin.centerOfMass(robot.model, robot.data, q)[:2]
+    q[arm] = arm_pose_q(arm_pose)
+    shift = pin.centerOfMass(robot.model, robot.data, q)[:2] - stowed_com
+    crawl = Crawl(CONFIG, arm_pose=arm_pose)
+    np.testing.assert_allclose(crawl.com_offset_body_m - CONFIG.com_offset_body_m, shift, atol=5e-4)
+    if arm_pose == "stowed":
+        np.testing.assert_array_equal(crawl.com_offset_body_m, CONFIG.com_offset_body_m)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from manway.errors import CommandError
+from manway.errors import CommandError, ConfigError
 from manway.locomotion import (
     Command,
     GaitReference,
@@ -13,10 +13,11 @@ from manway.locomotion import (
     Locomotion,
     SelectorConfig,
     a1_legs,
+    arm_pose_q,
     joint_targets,
 )
 from manway.locomotion.reference import as_foot_positions, measured_base
-from manway.robot.description import STANDING_ARM_Q
+from manway.robot.description import ARM_LOW_Q, STANDING_ARM_Q
 from manway.robot.names import FEET
 from manway.types import RobotState
 
@@ -105,3 +106,22 @@ def test_joint_targets_stay_in_range_for_an_unreachable_foot(robot):
     g = LegGeometry()
     fr = q_d[robot.actuated_q_index[:3]]
     assert np.all(fr >= g.ranges[:, 0]) and np.all(fr <= g.ranges[:, 1])
+
+
+def test_joint_targets_hold_the_arm_in_the_pose_they_are_given(robot):
+    ref = _turning_trot_references()[-1]
+    q_stowed, _ = joint_targets(ref, robot)
+    q_low, qd_low = joint_targets(ref, robot, arm_q=arm_pose_q("low"))
+    arm = robot.actuated_q_index[12:]
+    np.testing.assert_array_equal(q_low[arm], ARM_LOW_Q)
+    np.testing.assert_array_equal(qd_low[robot.actuated_v_index[12:]], 0.0)
+    legs_and_base = np.setdiff1d(np.arange(robot.nq), arm)
+    np.testing.assert_array_equal(q_low[legs_and_base], q_stowed[legs_and_base])
+    assert arm_pose_q("stowed") == STANDING_ARM_Q
+
+
+def test_an_unknown_arm_pose_is_a_config_error():
+    with pytest.raises(ConfigError, match="arm_pose"):
+        arm_pose_q("high")
+    with pytest.raises(ConfigError, match="arm_pose"):
+        Locomotion(arm_pose="up")

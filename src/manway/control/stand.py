@@ -8,7 +8,9 @@ import numpy as np
 
 from manway.control.impedance import ImpedanceConfig, ImpedanceIntegrator
 from manway.control.wbc import WBCConfig, WBCResult, WholeBodyQP
+from manway.locomotion import arm_pose_q
 from manway.robot import FEET, RobotModel, yaw_of
+from manway.robot.names import LEG_JOINTS
 from manway.types import MotorCommand, RobotState
 
 __all__ = ["StandController"]
@@ -17,7 +19,9 @@ __all__ = ["StandController"]
 class StandController:
     r"""Holds the standing pose: the WBC's reference user.
 
-    :math:`q^d` is ``robot.standing_q`` (legs at the standing angles, arm stowed) with the base
+    :math:`q^d` is ``robot.standing_q`` (legs at the standing angles) with the arm in
+    ``arm_pose`` (a name of :data:`~manway.robot.description.ARM_POSES`: "stowed", the
+    keyframe's, or "low", under a tray) and the base
     at the x, y and yaw it had at :meth:`reset`, and at the standing height above the ground
     the feet stood on then; :math:`\dot q^d = 0`; all four feet in stance, roller not.
     Each tick: :class:`WholeBodyQP` then :class:`~manway.control.impedance.ImpedanceIntegrator`.
@@ -31,8 +35,13 @@ class StandController:
         robot: RobotModel,
         wbc_config: WBCConfig = WBCConfig(),
         impedance_config: ImpedanceConfig = ImpedanceConfig(),
+        arm_pose: str = "stowed",
     ) -> None:
         self.robot = robot
+        self.standing_q = np.asarray(robot.standing_q, dtype=float).copy()
+        self.standing_q[robot.actuated_q_index[len(LEG_JOINTS) :]] = arm_pose_q(
+            arm_pose, "StandController.arm_pose"
+        )
         self.wbc = WholeBodyQP(robot, wbc_config)
         self.integrator = ImpedanceIntegrator(robot, impedance_config)
         self.q_d: np.ndarray | None = None
@@ -42,7 +51,7 @@ class StandController:
 
     def reset(self, state: RobotState) -> None:
         """Anchor the reference at this state's base x, y, yaw and ground height."""
-        standing = np.asarray(self.robot.standing_q, dtype=float)
+        standing = self.standing_q
         q_d = standing.copy()
         q_d[0:2] = state.q[0:2]
         yaw = yaw_of(state.q)

@@ -1,9 +1,11 @@
 """One gait at a constant body-velocity command (``experiment = "walk"``, and ``manway walk``),
-on a tray without a manway, with metrics, a plot and video."""
+on a tray without a manway, with metrics, a plot and video; on the top tray, or on the second
+tray of three, under the tray above (with the clearance to it scored)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -12,6 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from manway.controller import (  # noqa: E402
@@ -21,12 +24,14 @@ from manway.controller import (  # noqa: E402
     TickInfo,
     WalkingPolicy,  # noqa: E402
 )
+from manway.errors import ConfigError, GeometryError  # noqa: E402
 from manway.experiments.estimation_score import EstimationScorer  # noqa: E402
 from manway.experiments.result import RunResult, deadline_metrics  # noqa: E402
 from manway.experiments.specs import OutputConfig  # noqa: E402
-from manway.locomotion import Command, TouchdownRecord  # noqa: E402
+from manway.locomotion import Command, TouchdownRecord, arm_pose_q  # noqa: E402
 from manway.robot import FEET, STANDING_HEIGHT_M, RobotModel  # noqa: E402
 from manway.robot.conventions import base_rotation, yaw_of  # noqa: E402
+from manway.robot.names import LEG_JOINTS  # noqa: E402
 from manway.sim.ground_truth import feet_touching  # noqa: E402
 from manway.sim.loop import FallMonitor, LoopResult, Stop, simulate  # noqa: E402
 from manway.sim.plant import MuJoCoPlant, PlantConfig  # noqa: E402
@@ -35,10 +40,18 @@ from manway.sim.run_log import RunLog  # noqa: E402
 from manway.sim.sensing import SensingConfig, make_sensing  # noqa: E402
 from manway.sim.tick_records import TickRecords  # noqa: E402
 from manway.types import Observation  # noqa: E402
-from manway.validation import choice, in_range  # noqa: E402
-from manway.world import ColumnConfig, TrayConfig  # noqa: E402
+from manway.validation import choice, in_range, integer  # noqa: E402
+from manway.world import ColumnConfig, TrayConfig, robot_body_ids  # noqa: E402
 
-__all__ = ["WalkConfig", "WalkLog", "open_column", "run_walk", "walk_metrics"]
+__all__ = [
+    "TrayAboveClearance",
+    "WalkConfig",
+    "WalkLog",
+    "open_column",
+    "run_walk",
+    "start_q",
+    "walk_metrics",
+]
 
 #: The longest walk a file may ask for, s (the scene is sized from speed x duration).
 _MAX_DURATION_S = 600.0
@@ -49,7 +62,13 @@ _TICK_S = PlantConfig().control_dt_s
 @dataclass(frozen=True)
 class WalkConfig:
     """gait: "trot" or "crawl"; vx_mps, vy_mps (body frame), wz_radps; duration_s of simulation.
-    The walk happens on a tray without a manway (the robot would walk into it)."""
+    The walk happens on a tray without a manway (the robot would walk into it).
+
+    tray: the tray the robot walks on, 0 (the top tray, nothing above) or 1 (the second of three
+    solid trays, under the top one: ``column.spacing_m`` - ``thickness_m`` = 0.438 m of room).
+    The arm's pose is ``controller.arm_pose`` ("stowed", or "low" to fit under a tray); the
+    robot starts standing with its arm there.
+    """
 
     RENAMED: ClassVar[dict[str, str]] = {
         "vx": "vx_mps",
@@ -64,6 +83,7 @@ class WalkConfig:
     vy_mps: float = 0.0
     wz_radps: float = 0.0
     duration_s: float = 10.0
+    tray: int = 0
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
@@ -78,17 +98,113 @@ class WalkConfig:
         in_range("walk.vy_mps", self.vy_mps, -v, v, f"m/s (the {self.gait}'s limit)")
         in_range("walk.wz_radps", self.wz_radps, -w, w, f"rad/s (the {self.gait}'s limit)")
         in_range("walk.duration_s", self.duration_s, _TICK_S, _MAX_DURATION_S, "s")
+        if integer("walk.tray", self.tray) not in (0, 1):
+            raise ConfigError(f"walk.tray must be 0 or 1. Got {self.tray!r}")
 
 
-def open_column(reach_m: float = 2.0) -> ColumnConfig:
-    """A column whose top tray has no manway, wide enough to walk ``reach_m`` metres from the
-    start in any direction (and 0.5 m more for the body)."""
+def open_column(reach_m: float = 2.0, trays: int = 2) -> ColumnConfig:
+    """A column of ``trays`` solid trays (no manway), wide enough to walk ``reach_m`` metres
+    from the start in any direction (and 0.5 m more for the body)."""
     return ColumnConfig(
-        trays=(TrayConfig(manway=None), TrayConfig(manway=None)),
+        trays=tuple(TrayConfig(manway=None) for _ in range(trays)),
         column_center_m=(0.0, 0.0),
         column_radius_m=max(reach_m, 0.5) + 0.8,
         wall=False,  # nothing reaches it, and its collision checks cost a third of a step
     )
+
+
+def start_q(robot: RobotModel, column: ColumnConfig, tray: int, arm_pose: str) -> np.ndarray:
+    """The robot standing (Pinocchio q) at the column's start pose on ``tray``, its arm in
+    ``arm_pose``: the ``standing`` keyframe moved down to the tray's surface."""
+    q = robot.standing_q.copy()
+    yaw = column.start_yaw_rad
+    q[0:3] = (*column.start_xy_m, q[2] + column.tray_top_z(tray))
+    q[3:7] = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+    q[robot.actuated_q_index[len(LEG_JOINTS) :]] = arm_pose_q(arm_pose)
+    return q
+
+
+class TrayAboveClearance:
+    """Scorer (ground truth): the least distance, over the run, from the robot's collision
+    geoms to the underside of the solid tray above the one it walks on, and the ticks on which
+    any robot geom touches that tray.
+
+    Each geom's highest point is exact for MuJoCo's primitives (sphere: z + r; capsule, axis
+    a: z + |a_z| h + r; cylinder: z + |a_z| h + r sqrt(1 - a_z^2); box: z + sum_i |R_zi| s_i)
+    and its bounding sphere otherwise; the tray above is a flat plate at
+    ``underside_z_m`` over the whole column (no manway in it), so the clearance is the
+    underside's height minus the highest point. Negative: the robot pierces the plate.
+
+    Attributes:
+        geom_ids: the robot's collision geoms; tray_geom_ids: the plates of the tray above.
+        min_clearance_m, contact_ticks: the run's figures so far.
+    """
+
+    def __init__(self, plant: MuJoCoPlant, tray: int) -> None:
+        m = plant.model
+        column = plant.column
+        if tray < 1 or column.trays[tray - 1].manway is not None:
+            raise GeometryError(f"tray {tray} has no solid tray above it in this column")
+        self.underside_z_m = column.tray_top_z(tray - 1) - column.thickness_m
+        bodies = robot_body_ids(m)
+        geoms = [
+            g
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] in bodies and (m.geom_contype[g] or m.geom_conaffinity[g])
+        ]
+        self.geom_ids = np.array(geoms)
+        self._type = m.geom_type[self.geom_ids]
+        self._size = m.geom_size[self.geom_ids]
+        self._rbound = m.geom_rbound[self.geom_ids]
+        prefix = f"tray{tray - 1}_"
+        self.tray_geom_ids = {g for g in range(m.ngeom) if m.geom(g).name.startswith(prefix)}
+        self.min_clearance_m = math.inf
+        self.contact_ticks = 0
+        self._observe(plant)
+
+    def highest_points_z(self, data: mujoco.MjData) -> np.ndarray:
+        """The highest point (world z, m) of each of the robot's collision geoms."""
+        z = data.geom_xpos[self.geom_ids, 2]
+        rz = data.geom_xmat[self.geom_ids, 6:9]  # the world z row of each geom's rotation
+        az = np.abs(rz[:, 2])
+        r, h = self._size[:, 0], self._size[:, 1]
+        top = z + self._rbound
+        t = self._type
+        top = np.where(t == mujoco.mjtGeom.mjGEOM_SPHERE, z + r, top)
+        top = np.where(t == mujoco.mjtGeom.mjGEOM_CAPSULE, z + az * h + r, top)
+        cylinder = z + az * h + r * np.sqrt(np.maximum(0.0, 1.0 - az**2))
+        top = np.where(t == mujoco.mjtGeom.mjGEOM_CYLINDER, cylinder, top)
+        box = z + np.sum(np.abs(rz) * self._size, axis=1)
+        return np.where(t == mujoco.mjtGeom.mjGEOM_BOX, box, top)
+
+    def clearance_m(self, data: mujoco.MjData) -> float:
+        """The underside of the tray above minus the robot's highest point, m."""
+        return float(self.underside_z_m - np.max(self.highest_points_z(data)))
+
+    def _observe(self, plant: MuJoCoPlant) -> None:
+        d = plant.data
+        self.min_clearance_m = min(self.min_clearance_m, self.clearance_m(d))
+        touching = self.tray_geom_ids
+        if any(
+            d.contact[i].geom1 in touching or d.contact[i].geom2 in touching for i in range(d.ncon)
+        ):
+            self.contact_ticks += 1
+
+    def before_step(
+        self, tick: int, observation: Observation, info: TickInfo, plant: MuJoCoPlant
+    ) -> None:
+        return None
+
+    def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
+        self._observe(plant)
+        return None
+
+    def metrics(self) -> dict[str, Any]:
+        """``min_clearance_to_tray_above_m`` and ``tray_above_contact_ticks``."""
+        return {
+            "min_clearance_to_tray_above_m": self.min_clearance_m,
+            "tray_above_contact_ticks": self.contact_ticks,
+        }
 
 
 def walk_metrics(log: WalkLog, loop: LoopResult, settle_s: float = 1.0) -> dict[str, Any]:
@@ -125,6 +241,7 @@ def walk_metrics(log: WalkLog, loop: LoopResult, settle_s: float = 1.0) -> dict[
         "wall_time_s": loop.wall_s,
         "torque_clipped_ticks": log.torque_clipped_ticks,
         **(log.estimation.metrics(_TICK_S) if log.estimation is not None else {}),
+        **(log.clearance.metrics() if log.clearance is not None else {}),
     }
 
 
@@ -184,6 +301,8 @@ class WalkLog:
         #: How well the robot knew its state, and the replay (set by :func:`simulate_walk`).
         self.estimation: EstimationScorer | None = None
         self.replay: RunLog | None = None
+        #: Clearance to the tray above (set by :func:`simulate_walk` on a lower tray).
+        self.clearance: TrayAboveClearance | None = None
         self.touchdowns: list[TouchdownRecord] = []
 
     def before_step(
@@ -215,26 +334,42 @@ class WalkLog:
 
 
 def simulate_walk(
-    config: WalkConfig, recorder_path: Path | None = None, plant: MuJoCoPlant | None = None
+    config: WalkConfig,
+    recorder_path: Path | None = None,
+    plant: MuJoCoPlant | None = None,
+    h_gait: Callable[[np.ndarray], float | np.ndarray] | None = None,
 ) -> tuple[WalkLog, LoopResult]:
-    """Walk ``config``'s command on an open tray (or on ``plant``, already reset)."""
+    """Walk ``config``'s command on an open tray (or on ``plant``, already reset on
+    ``config.tray``). ``h_gait`` (the selector's input as a function of the base's x, y)
+    replaces the gait's constant one: a gait switch where it changes sign."""
     robot = RobotModel()
     if plant is None:
         reach = math.hypot(config.vx_mps, config.vy_mps) * config.duration_s
-        plant = MuJoCoPlant(column=open_column(reach))
-        plant.reset()
+        plant = MuJoCoPlant(column=open_column(reach, trays=2 if config.tray == 0 else 3))
+        if config.tray == 0 and config.controller.arm_pose == "stowed":
+            plant.reset()
+        else:
+            plant.reset(q=start_q(robot, plant.column, config.tray, config.controller.arm_pose))
+    tray_z = plant.column.tray_top_z(config.tray)
     command = Command(
         height=STANDING_HEIGHT_M, vx=config.vx_mps, vy=config.vy_mps, wz=config.wz_radps
     )
     # The selector's input: positive keeps the trot, negative asks for the crawl.
-    h_gait = 1.0 if config.gait == "trot" else -1.0
-    policy = WalkingPolicy(Controller(robot, config.controller), ConstantCommand(command), h_gait)
+    constant = 1.0 if config.gait == "trot" else -1.0
+    policy = WalkingPolicy(
+        Controller(robot, config.controller),
+        ConstantCommand(command),
+        constant if h_gait is None else h_gait,
+    )
     ticks = max(1, int(round(config.duration_s / plant.config.control_dt_s)))
     log = WalkLog(robot, ticks)
     # An open tray has no manway to fix the position on: odometry alone.
-    sensing = make_sensing(config.sensing, plant, robot=robot)
+    sensing = make_sensing(config.sensing, plant, tray_z_m=tray_z, robot=robot)
     log.estimation = EstimationScorer(sensing, ticks)
     log.replay = RunLog(plant, ticks)
+    if config.tray > 0:
+        log.clearance = TrayAboveClearance(plant, config.tray)
+    scorers = (log.clearance,) if log.clearance is not None else ()
     clipped = plant.clipped_ticks
     recorder = (
         Recorder(plant.model, recorder_path, fps=config.output.fps) if recorder_path else None
@@ -245,7 +380,7 @@ def simulate_walk(
             policy,
             sensing,
             ticks,
-            hooks=(FallMonitor(), log, log.estimation, log.replay),
+            hooks=(FallMonitor(ground_z_m=tray_z), log, log.estimation, log.replay, *scorers),
             recorder=recorder,
         )
     finally:

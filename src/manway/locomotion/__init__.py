@@ -15,7 +15,13 @@ from manway.locomotion.footholds import (
     raibert_foothold,
 )
 from manway.locomotion.leg_ik import LegGeometry, LegKinematics, UnreachableError, a1_legs
-from manway.locomotion.reference import Command, Gait, GaitReference, joint_targets
+from manway.locomotion.reference import (
+    Command,
+    Gait,
+    GaitReference,
+    arm_pose_q,
+    joint_targets,
+)
 from manway.locomotion.selector import (
     GAITS,
     GaitDecision,
@@ -28,6 +34,7 @@ from manway.locomotion.touchdown import TouchdownConfig, search_down
 from manway.locomotion.trot import TROT_PAIRS, Trot, TrotConfig
 
 __all__ = [
+    "arm_pose_q",
     "CRAWL_ORDER",
     "GAITS",
     "TROT_PAIRS",

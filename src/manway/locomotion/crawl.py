@@ -14,7 +14,9 @@ the other three feet's triangle with the margin (the base does not move during a
 
 The CoM is approximated by the base position plus a constant offset in the body frame,
 ``com_offset_body_m``: the default is the whole robot's CoM (with the arm stowed) in the standing
-pose, 5 mm behind and 1.5 mm left of the trunk origin; leg motions move it by a few mm.
+pose, 5 mm behind and 1.5 mm left of the trunk origin; leg motions move it by a few mm. A crawl
+built for another arm pose adds that pose's shift of the CoM
+(:data:`~manway.robot.description.ARM_POSE_COM_SHIFT_BODY_M`: the low arm, 18 mm forward).
 
 Progress: a nominal base integrates the (limited) command at constant velocity; each step's
 waypoint is the nominal base at the end of the step, moved (as little as possible) into the
@@ -48,7 +50,13 @@ from manway.locomotion.footholds import (
     rotation_2d,
 )
 from manway.locomotion.leg_ik import LegGeometry
-from manway.locomotion.reference import Command, GaitReference, as_contact, as_foot_positions
+from manway.locomotion.reference import (
+    Command,
+    GaitReference,
+    arm_pose_q,
+    as_contact,
+    as_foot_positions,
+)
 from manway.locomotion.swing import Quintic, SwingTrajectory
 from manway.locomotion.touchdown import (
     GroundSearch,
@@ -59,6 +67,7 @@ from manway.locomotion.touchdown import (
     search_down,
 )
 from manway.polygon import convex_hull_ccw, ray_exit, support_margin
+from manway.robot.description import ARM_POSE_COM_SHIFT_BODY_M
 from manway.robot.names import FEET
 from manway.types import RobotState
 from manway.validation import finite_array, nonnegative, positive
@@ -87,7 +96,8 @@ class CrawlConfig:
     swing_duration_s: T_swing, one leg's swing, s.
     swing_height_m: swing apex above the higher of lift-off and touchdown, m.
     margin_m: the CoM's least distance inside every edge of the support triangle, m.
-    com_offset_body_m: CoM - base position, (x, y) body frame, m.
+    com_offset_body_m: CoM - base position, (x, y) body frame, m, with the arm stowed (the crawl
+        adds its arm pose's shift, :class:`Crawl`).
     max_stride_m: longest foot stride per cycle, m: the speed is limited to
         max_stride_m / (4 T_step).
     max_yaw_rate_radps: the commanded yaw rate is clipped to this, rad/s.
@@ -266,8 +276,12 @@ class Crawl:
         config: timing, margin and limits.
         geometry: leg geometry (hip points, foot radius).
         replan: optional foothold re-planner, applied to each touchdown when it is planned.
+        arm_pose: the arm's walking pose (a name of
+            :data:`~manway.robot.description.ARM_POSES`), whose shift of the CoM is added to
+            ``config.com_offset_body_m``.
 
     Attributes:
+        com_offset_body_m: the CoM - base position the crawl plans with, (2,) body frame, m.
         touchdowns: every planned touchdown, planned and re-planned (x, y), in planning order.
         standing: the step under way is a stand (no leg swings).
     """
@@ -279,8 +293,10 @@ class Crawl:
         config: CrawlConfig | None = None,
         geometry: LegGeometry | None = None,
         replan: ReplanFn | None = None,
+        arm_pose: str = "stowed",
     ) -> None:
         self.config = config if config is not None else CrawlConfig()
+        arm_pose_q(arm_pose, "Crawl.arm_pose")
         self.geometry = geometry if geometry is not None else LegGeometry()
         #: Each leg's last foothold as planned (before the re-planner), world (x, y), m.
         self._last_planned: dict[str, np.ndarray] = {}
@@ -288,7 +304,10 @@ class Crawl:
         self.touchdowns: list[TouchdownRecord] = []
         self.standing = False
         self._neutral = {foot: self.geometry.neutral_xy_trunk(foot) for foot in FEET}
-        self._com_offset = np.asarray(self.config.com_offset_body_m, dtype=float)
+        self.com_offset_body_m = (
+            np.asarray(self.config.com_offset_body_m, dtype=float)
+            + (ARM_POSE_COM_SHIFT_BODY_M[arm_pose])
+        )
         self._raibert = RaibertConfig(gain_s=0.0, max_offset_m=self.config.max_stride_m)
         self._started = False
 
@@ -521,7 +540,7 @@ class Crawl:
         base_xy, yaw = predict_base_xy(
             self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, t_end - t
         )
-        offset = rotation_2d(yaw) @ self._com_offset
+        offset = rotation_2d(yaw) @ self.com_offset_body_m
         feet = self._stance[:, :2]
         if swing_index is None:
             # Standing: the nominal base, if its CoM is margin_m inside the four feet; else the

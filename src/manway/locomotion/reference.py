@@ -8,7 +8,7 @@ foot radius) and every planned foothold has its foot centre one foot radius abov
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
@@ -18,15 +18,16 @@ from manway.errors import CommandError, ConfigError
 from manway.locomotion.footholds import ReplanFn, TouchdownRecord
 from manway.locomotion.leg_ik import LegGeometry, LegKinematics, a1_legs
 from manway.robot.conventions import base_rotation, yaw_of
-from manway.robot.description import STANDING_ARM_Q
+from manway.robot.description import ARM_POSES, STANDING_ARM_Q
 from manway.robot.names import FEET
 from manway.types import RobotState
-from manway.validation import finite
+from manway.validation import choice, finite
 
 if TYPE_CHECKING:
     from manway.robot import RobotModel
 
 __all__ = [
+    "arm_pose_q",
     "Command",
     "as_contact",
     "as_foot_positions",
@@ -322,7 +323,17 @@ def measured_base(state: RobotState) -> tuple[np.ndarray, float, np.ndarray, flo
     return np.array(state.q[0:3], dtype=float), yaw, velocity, yaw_rate
 
 
-#: The arm's joint targets while walking: held at rest in its standing pose.
+def arm_pose_q(name: str, key: str = "arm_pose") -> tuple[float, ...]:
+    """The arm's joint angles (ARM_JOINTS order) of a named walking pose of
+    :data:`~manway.robot.description.ARM_POSES` ("stowed" or "low").
+
+    Raises:
+        ConfigError: another name (``key`` names the field in the message).
+    """
+    return ARM_POSES[choice(key, name, tuple(ARM_POSES))]
+
+
+#: The arm's joint targets while walking by default: held at rest in its stowed pose.
 _ARM_Q = [float(x) for x in STANDING_ARM_Q]
 _ARM_V = [0.0] * len(_ARM_Q)
 
@@ -331,6 +342,7 @@ def joint_targets(
     reference: GaitReference,
     robot: RobotModel,
     legs: Mapping[str, LegKinematics] | None = None,
+    arm_q: Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Desired q_d (nq,) and qd_d (nv,) in Pinocchio's order for a gait reference.
 
@@ -340,7 +352,8 @@ def joint_targets(
     p_body = R^T (p_foot - p_base), and its rates from the damped inverse Jacobian of the foot
     velocity relative to the moving trunk, R^T (v_foot - v_base - omega x (p_foot - p_base)).
     A foot out of reach gets the nearest in-range angles (:meth:`LegKinematics.ik_clamped`; use
-    :meth:`LegKinematics.reachable` to check). The arm is held at STANDING_ARM_Q, at rest.
+    :meth:`LegKinematics.reachable` to check). The arm is held at rest at ``arm_q`` (ARM_JOINTS
+    order; None: STANDING_ARM_Q, the stowed pose; :func:`arm_pose_q` gives a named pose's).
     """
     legs = legs if legs is not None else a1_legs()
     yaw, wz = reference.base_yaw, reference.base_yaw_rate
@@ -368,6 +381,6 @@ def joint_targets(
         )
         joint_q += (q1, q2, q3)
         joint_v += (v1, v2, v3)
-    q_d[robot.actuated_q_slots] = joint_q + _ARM_Q
+    q_d[robot.actuated_q_slots] = joint_q + (_ARM_Q if arm_q is None else list(arm_q))
     qd_d[robot.actuated_v_slots] = joint_v + _ARM_V
     return q_d, qd_d

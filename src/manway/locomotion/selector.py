@@ -134,6 +134,7 @@ class Locomotion:
         geometry: leg geometry shared by both gaits.
         replan: optional foothold re-planner hook for both gaits,
             ``replan(foot, p_touchdown_xy_world) -> p_safe_xy_world``.
+        arm_pose: the arm's walking pose ("stowed" or "low"), for the crawl's CoM.
     """
 
     def __init__(
@@ -143,11 +144,12 @@ class Locomotion:
         selector: SelectorConfig | None = None,
         geometry: LegGeometry | None = None,
         replan: ReplanFn | None = None,
+        arm_pose: str = "stowed",
     ) -> None:
         self.selector = GaitSelector(selector)
         self.gaits: dict[str, Gait] = {
             "trot": Trot(trot, geometry, replan),
-            "crawl": Crawl(crawl, geometry, replan),
+            "crawl": Crawl(crawl, geometry, replan, arm_pose),
         }
         self._started = False
 

@@ -32,7 +32,7 @@ import pinocchio as pin
 from manway.errors import ConfigError, GeometryError
 from manway.geometry import Manway
 from manway.robot import RobotModel
-from manway.robot.description import STANDING_ARM_Q, STANDING_LEG_Q
+from manway.robot.description import ARM_LOW_Q, STANDING_ARM_Q, STANDING_LEG_Q
 from manway.robot.names import ARM_JOINTS
 from manway.validation import finite, finite_array, positive
 from manway.world import ColumnConfig
@@ -45,10 +45,6 @@ __all__ = [
     "standing_pose",
     "transition_poses",
 ]
-
-#: Arm folded low in front of the trunk (elbow forward, hand hanging down between the front
-#: legs): 0.105 m above the trunk origin at most, versus 0.207 m stowed.
-ARM_LOW_Q: tuple[float, ...] = (0.0, 0.1, 1.5, 1.2, 0.0)
 
 
 @dataclass(frozen=True)
