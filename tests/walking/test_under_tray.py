@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from manway.controller import ControllerConfig
@@ -23,6 +24,7 @@ from manway.experiments.walk import (
     start_q,
     walk_metrics,
 )
+from manway.polygon import support_margin
 from manway.robot import RobotModel
 from manway.sim.plant import MuJoCoPlant
 
@@ -31,6 +33,10 @@ from manway.sim.plant import MuJoCoPlant
 MARGIN_M = 0.04
 #: Mean velocity tolerance, relative to the command.
 VELOCITY_RTOL = 0.2
+#: Least distance (m) of the true CoM inside the three stance feet while a leg swings, as for
+#: the stowed arm (tests/walking/test_walk.py). With the low arm the crawl measures 2.1 cm when
+#: it plans with the low arm's CoM, 1.0 cm when it plans with the stowed arm's.
+CRAWL_MARGIN_M = 0.015
 
 
 def _config(gait: str, arm_pose: str, duration_s: float, vx_mps: float) -> WalkConfig:
@@ -53,8 +59,9 @@ def _plant(robot: RobotModel, arm_pose: str) -> MuJoCoPlant:
 def _walk(config: WalkConfig, h_gait=None) -> dict:
     log, loop = simulate_walk(config, h_gait=h_gait)
     metrics = walk_metrics(log, loop)
-    metrics["gaits"] = log.arrays()["gait"]
-    metrics["t_end"] = float(log.arrays()["t"][-1])
+    metrics["arrays"] = log.arrays()
+    metrics["gaits"] = metrics["arrays"]["gait"]
+    metrics["t_end"] = float(metrics["arrays"]["t"][-1])
     return metrics
 
 
@@ -137,11 +144,26 @@ def test_trot_with_the_low_arm_clears_the_tray_above(record_property) -> None:
 
 
 @pytest.mark.slow
-def test_crawl_with_the_low_arm_clears_the_tray_above(record_property) -> None:
+def test_crawl_with_the_low_arm_clears_the_tray_above(robot, record_property) -> None:
+    """And keeps the true CoM (Pinocchio, measured q), which the low arm moves 18 mm forward,
+    inside the triangle of the other three measured feet while a leg is up."""
     config = _config("crawl", "low", 4.0, 0.1)
     metrics = _walk(config)
     _assert_clears_the_tray_above(metrics, config, record_property)
     assert metrics["mean_velocity_body"][0] == pytest.approx(0.1, rel=VELOCITY_RTOL)
+    a = metrics["arrays"]
+    swinging = ~a["planned_contact"] & ~a["actual_contact"]
+    ticks = np.flatnonzero(swinging.any(axis=1))
+    assert len(ticks) > 0.2 * len(a["t"])
+    margins = [
+        support_margin(
+            pin.centerOfMass(robot.model, robot.data, a["q"][k])[:2],
+            np.delete(a["foot_position"][k, :, :2], int(np.flatnonzero(swinging[k])[0]), axis=0),
+        )
+        for k in ticks
+    ]
+    record_property("crawl_com_margin_min_m", round(float(min(margins)), 4))
+    assert min(margins) >= CRAWL_MARGIN_M
 
 
 #: The switch: the crawl is asked for between these base x (m), the trot elsewhere.
