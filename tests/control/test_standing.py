@@ -10,6 +10,7 @@ import pytest
 
 from manway.control import StandController, WBCConfig
 from manway.robot import RobotModel
+from manway.robot.description import ARM_LOW_Q
 from manway.sim.plant import MuJoCoPlant
 from manway.types import MotorCommand
 from manway.world import ColumnConfig
@@ -92,3 +93,21 @@ def test_without_the_controller_the_robot_sags(robot: RobotModel) -> None:
     """The plant alone (zero command) does not stand: the tests above measure the controller."""
     run = _run(MuJoCoPlant(), lambda state: MotorCommand.torque_only(np.zeros(17)), 1000)
     assert run.start_world[2] - run.base_world[-1, 2] > 0.01
+
+
+def test_stands_still_with_the_arm_held_low(robot: RobotModel) -> None:
+    """From standing with the arm in its low pose (folded in front of the trunk, the CoM 18 mm
+    further forward), the controller holds that pose, not the keyframe's stowed arm."""
+    q = robot.standing_q.copy()
+    arm = robot.actuated_q_index[12:]
+    q[arm] = ARM_LOW_Q
+    plant = MuJoCoPlant()
+    state = plant.reset(q=q)
+    controller = StandController(robot, arm_pose="low")
+    start = state.q[:3].copy()
+    for _ in range(2000):
+        command = controller(state)
+        assert controller.last_result is not None and controller.last_result.ok
+        state = plant.step(command)
+    assert np.abs(state.q[:3] - start).max() < 0.01
+    np.testing.assert_allclose(state.q[arm], ARM_LOW_Q, atol=0.02)
