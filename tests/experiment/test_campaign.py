@@ -225,9 +225,9 @@ def test_a_main_job_campaign_judges_its_runs_on_their_whole_run(tmp_path):
     assert record["experiment"] == "descent" and record["failed_stage"] == "approach"
     for key in ("touchdowns_in_manway", "feet_into_manway", "min_h_path_paper", "fell"):
         assert row[key] == record[key] == record["approach"][key]
-    assert open_replay(out, 0).t_s[-1] == pytest.approx(
-        record["approach"]["sim_duration_s"], abs=0.05
-    )
+    # The replay spans the approach and the safe stop the mission ended in.
+    span = record["approach"]["sim_duration_s"] + record["safe_stop"]["duration_s"]
+    assert open_replay(out, 0).t_s[-1] == pytest.approx(span, abs=0.05)
 
 
 @pytest.mark.slow

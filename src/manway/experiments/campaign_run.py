@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -81,12 +81,13 @@ def _perturbed_plant(approach: ApproachConfig, perturbation: PlantPerturbation) 
 
 
 def _scored(
-    result: RunResult, approach: ApproachRun, manway: Manway, plant: DisturbedPlant
+    result: RunResult, walks: Sequence[ApproachRun], manway: Manway, plant: DisturbedPlant
 ) -> RunResult:
-    """The run with the campaign's own figures: the least clearance of the approach's
-    touchdowns to the manway, the pushes applied."""
+    """The run with the campaign's own figures: the least clearance to the manway of every
+    touchdown of its walks by the manway (each approach and back-off), the pushes applied."""
     metrics = dict(result.metrics)
-    feet = np.array([td[2][:2] for td in approach.scorer.touchdowns]).reshape(-1, 2)
+    touchdowns = [td for walk in walks for td in walk.scorer.touchdowns]
+    feet = np.array([td[2][:2] for td in touchdowns]).reshape(-1, 2)
     metrics["min_foothold_clearance_m"] = foothold_clearance_m(manway, feet)
     metrics["pushes_applied"] = len(plant.applied)
     success = bool(metrics["success"])
@@ -100,7 +101,7 @@ def _approach(
     """Experiment 2 on the perturbed plant."""
     plant = _perturbed_plant(config, perturbation)
     result = run_approach(config, out_dir, progress, plant=plant)
-    return _scored(result, result.details, config.manway.manway(), plant)
+    return _scored(result, (result.details,), config.manway.manway(), plant)
 
 
 def _descent(
@@ -109,7 +110,8 @@ def _descent(
     """The main job on the perturbed plant, with the transition plans of its spacing."""
     plant = _perturbed_plant(config.approach, perturbation)
     result = run_descent(config, out_dir, progress, plant=plant)
-    return _scored(result, result.details["approach"], config.approach.manway.manway(), plant)
+    walks = result.details.get("walks", ())
+    return _scored(result, walks, config.approach.manway.manway(), plant)
 
 
 def _approach_reason(metrics: dict[str, Any]) -> str:
