@@ -13,7 +13,7 @@ The two poses of a transition (the paper's Q_0 and Q_T):
   feet still stand on the tray), arm stowed.
 - *lower*: standing on the lower tray under the hole, front feet ``lower_front_m`` past the near
   edge, rear feet ``lower_stance_m`` behind them, arm in the low pose :data:`ARM_LOW_Q` (the
-  stowed arm makes the robot 0.48 m tall, more than the 0.448 m under the upper tray).
+  stowed arm makes the robot 0.48 m tall, more than the 0.438 m under the upper tray).
 
 ``down`` goes upper -> lower, ``up`` lower -> upper. Feet are placed at a half-width
 ``foot_half_width_m`` from the centre line and the legs solved by inverse kinematics.
