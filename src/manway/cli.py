@@ -167,9 +167,13 @@ def _cmd_view(args: argparse.Namespace) -> int:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
-    finally:
-        viewer.stop()
-    return 0
+    viewer.stop()
+    # Leave now: viser's callback pool is joined at interpreter exit, and a callback still in
+    # flight when its event loop stopped can wait on that loop for ever (a Ctrl-C that did not
+    # end the process was seen). The viewer holds nothing that needs writing.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _parser() -> argparse.ArgumentParser:

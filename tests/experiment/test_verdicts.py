@@ -158,6 +158,7 @@ def test_a_walk_that_fell_names_it(robot):
         },
         torque_clipped_ticks={},
         estimation=None,
+        clearance=None,
     )
     loop = SimpleNamespace(fell=True, fall_reason="tilt", wall_s=1.0, tick_s=np.array([1e-4]))
     m = walk_metrics(log, loop, settle_s=5.0)
