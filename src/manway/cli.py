@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -160,6 +161,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
         summary = export_replay(replay, args.export)
         print(f"wrote {args.export}: {summary.frames} frames, {summary.duration_s:.2f} s")
         return 0
+    # Ctrl-C (SIGINT) stops the viewer even when its parent ignores SIGINT, as a test
+    # runner's workers do: an ignored signal is inherited, and Python then installs no handler.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     viewer = ReplayViewer(replay, port=args.port, title=str(replay.path.parent))
     print(f"manway view: http://localhost:{viewer.port} (Ctrl-C to stop)", flush=True)
     try:
