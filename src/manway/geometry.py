@@ -18,7 +18,7 @@ import numpy as np
 from manway.errors import ConfigError, GeometryError
 from manway.validation import finite, finite_array, positive
 
-__all__ = ["Manway", "geometry_errors", "rotation_2d"]
+__all__ = ["Manway", "ellipse_scale", "geometry_errors", "rotation_2d"]
 
 #: The paper's manway: 15 in (0.381 m) along the walking direction, 22 in (0.56 m) across it.
 MANWAY_SIZE_X_M = 0.381
@@ -43,6 +43,17 @@ def rotation_2d(yaw: float) -> np.ndarray:
     """Rotation matrix R(yaw) in SO(2), mapping a vector in a rotated frame to the world frame."""
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s], [s, c]])
+
+
+def ellipse_scale(x: float, y: float, semi_x: float, semi_y: float, yaw_rad: float = 0.0) -> float:
+    """The factor in (0, 1] that scales (x, y) along its own direction onto or into the ellipse
+    of semi-axes semi_x and semi_y whose x axis is turned by yaw_rad (1 when (x, y) is inside
+    already). With equal semi-axes it is the radial saturation min(1, r / |(x, y)|)."""
+    if yaw_rad != 0.0:
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        x, y = c * x + s * y, c * y - s * x
+    norm = math.hypot(x / semi_x, y / semi_y)
+    return 1.0 if norm <= 1.0 else 1.0 / norm
 
 
 @dataclass(frozen=True)

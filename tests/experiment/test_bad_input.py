@@ -24,6 +24,7 @@ DESCENT = FILES / "descent.toml"
         (APPROACH, "output.fps=-1", r"output\.fps"),
         (APPROACH, "gait.height_m=5.0", r"gait\.height_m must be in \[0\.2, 0\.3\] m"),
         (APPROACH, "gait.trot_speed_mps=3.0", r"gait\.trot_speed_mps"),
+        (APPROACH, "gait.crawl_lateral_speed_mps=0.1", r"gait\.crawl_lateral_speed_mps must be"),
         (APPROACH, "governor.speed_mps=5.0", r"governor\.speed_mps must be in \[0, 0\.25\]"),
         (APPROACH, "mission.hold_s=-5", r"mission\.hold_s must be > 0"),
         (APPROACH, "manway.center_m=[100,0]", r"start\.position_m=\(0\.0, 0\.0\) with manway"),
@@ -48,6 +49,8 @@ def test_meaningless_values_are_refused_before_anything_runs(path, override, mes
         ["walk", "--vx", "1e308", "--no-video"],
         ["walk", "--vx", "10000", "--seconds", "0.2", "--no-video"],
         ["walk", "--wz", "nan", "--no-video"],
+        ["walk", "--gait", "crawl", "--vy", "0.1", "--no-video"],
+        ["walk", "--gait", "crawl", "--vx", "0.1", "--vy", "0.03", "--no-video"],
     ],
 )
 def test_walk_commands_outside_the_gaits_range_exit_2(args, tmp_path, capsys):

@@ -111,9 +111,12 @@ def test_any_table_loads_or_is_a_config_error(kind: str, data) -> None:
     duration=st.floats(0.005, 0.03),
 )
 def test_valid_random_walks_run_to_a_result(tmp_path: Path, gait, vx, vy, wz, duration) -> None:
-    # Fractions of the gait's own limits: every drawn command is one the gait accepts.
+    # Fractions of the gait's own limits: every drawn command is one the gait accepts (its
+    # planar limit is a disc, or for the crawl an ellipse: a square's corner lies outside).
     limits = getattr(ControllerConfig(), gait)
-    vx, vy = vx * limits.max_speed_mps, vy * limits.max_speed_mps
+    lateral = limits.max_lateral_speed_mps if gait == "crawl" else limits.max_speed_mps
+    inside = max(1.0, math.hypot(vx, vy))
+    vx, vy = vx / inside * limits.max_speed_mps, vy / inside * lateral
     wz *= limits.max_yaw_rate_radps
     table = {
         "experiment": "walk",

@@ -115,6 +115,28 @@ def test_speed_is_limited_to_the_longest_stride():
     assert dx / (t[b] - t[a]) == pytest.approx(CONFIG.max_speed_mps, rel=1e-4)
 
 
+def test_sideways_speed_is_limited_and_no_foot_steps_under_the_body():
+    """A sideways command beyond every limit: the crawl walks it at the sideways limit, and no
+    foot ever comes nearer the body's middle than its neutral point less half the longest
+    sideways stride and the sway (the thigh strikes the trunk past about 0.13 m)."""
+    geometry = a1_legs()["FL"].geometry
+    refs = rollout(_crawl(), Command(height=STANDING_HEIGHT, vy=-1.0), -1.0, 5 * 2.4, 4e-3)
+    cycle = CONFIG.cycle_duration_s
+    t = np.array([r.t for r in refs])
+    a, b = np.searchsorted(t, 2 * cycle - 1e-9), np.searchsorted(t, 4 * cycle - 1e-9)
+    dy = refs[b].base_position_world[1] - refs[a].base_position_world[1]
+    assert dy / (t[b] - t[a]) == pytest.approx(-CONFIG.max_lateral_speed_mps, rel=1e-4)
+    assert CONFIG.max_lateral_speed_mps < CONFIG.max_speed_mps / 2
+    inward = []
+    for r in refs:
+        for i, foot in enumerate(FEET):
+            y_body = (r.base_rotation.T @ (r.foot_position_world[i] - r.base_position_world))[1]
+            neutral_y = geometry.neutral_xy_trunk(foot)[1]
+            inward.append(abs(neutral_y) - np.sign(neutral_y) * y_body)
+    # Half the stride, and the sway of the base into each support triangle on top.
+    assert max(inward) <= CONFIG.max_lateral_stride_m / 2 + 0.05
+
+
 def test_replan_hook_is_applied_and_recorded():
     def replan(foot, xy):
         return xy + [0.02, 0.0]

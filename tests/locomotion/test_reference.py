@@ -54,6 +54,16 @@ def test_command_limits_keep_the_direction():
     assert slow.limited(0.5, 1.0, (0.2, 0.3)) == slow
 
 
+def test_command_limits_with_a_sideways_limit_scale_into_the_ellipse():
+    cmd = Command(height=0.25, vx=0.3, vy=0.4).limited(0.2, 1.0, (0.2, 0.3), 0.05)
+    assert (cmd.vx / 0.2) ** 2 + (cmd.vy / 0.05) ** 2 == pytest.approx(1.0)
+    assert cmd.vy / cmd.vx == pytest.approx(0.4 / 0.3)  # the direction kept
+    forward = Command(height=0.25, vx=0.2)
+    assert forward.limited(0.2, 1.0, (0.2, 0.3), 0.05) == forward
+    sideways = Command(height=0.25, vy=0.2).limited(0.2, 1.0, (0.2, 0.3), 0.05)
+    assert (sideways.vx, sideways.vy) == (0.0, pytest.approx(0.05))
+
+
 def test_reference_arrays_are_checked_and_read_only():
     ref = GaitReference.standing(0.0, "trot", np.array([0, 0, 0.27]), 0.3, standing_feet())
     assert ref.all_in_contact and ref.swing_feet == ()

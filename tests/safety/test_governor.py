@@ -163,6 +163,43 @@ def test_the_speed_limit_only_shortens_v_ref_along_its_direction():
     np.testing.assert_array_equal(above.v_ref_world, unlimited.v_ref_world)
 
 
+def test_a_sideways_limit_keeps_v_ref_in_the_heading_ellipse_and_outside_the_barrier():
+    """The crawl's limit: forward CRAWL_MPS, sideways a quarter of it, about a turned heading.
+    v_ref stays in that ellipse (body frame), is only shortened along its own direction, and
+    the reference still never enters the barrier."""
+    rng = np.random.default_rng(5)
+    lateral = CRAWL_MPS / 4
+    h_min, on_the_ellipse = np.inf, 0
+    for start in recoverable_rest_starts(rng, 12):
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        governor = ReferenceGovernor(BARRIER, GovernorConfig(), DT_S)
+        free = ReferenceGovernor(BARRIER, GovernorConfig(), DT_S)
+        governor.reset(start)
+        goal = 2 * BARRIER.center - start
+        for _ in range(1500):
+            free.reset(governor.p_ref_world)
+            free._v_ref = governor.v_ref_world
+            unlimited = free.step(goal, governor.p_ref_world, 10.0)
+            step = governor.step(goal, governor.p_ref_world, CRAWL_MPS, lateral, yaw)
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            vx, vy = step.v_ref_world
+            body = np.array([c * vx + s_ * vy, c * vy - s_ * vx])
+            radius = (body[0] / CRAWL_MPS) ** 2 + (body[1] / lateral) ** 2
+            assert radius <= 1.0 + 1e-9
+            on_the_ellipse += radius > 1.0 - 1e-9
+            # Along the direction the reduced model integrated, never longer.
+            cross = unlimited.v_ref_world[0] * vy - unlimited.v_ref_world[1] * vx
+            assert abs(cross) <= 1e-12
+            assert np.linalg.norm(step.v_ref_world) <= np.linalg.norm(unlimited.v_ref_world) + 1e-15
+            h_min = min(h_min, float(BARRIER.h(step.p_ref_world)))
+    assert h_min >= -1e-6
+    assert on_the_ellipse > 1000  # the limit acted
+    with pytest.raises(CommandError, match="lateral_limit_mps"):
+        governor.step(goal, governor.p_ref_world, CRAWL_MPS, 0.0, 0.0)
+    with pytest.raises(CommandError, match="lateral_limit_mps"):
+        governor.step(goal, governor.p_ref_world, CRAWL_MPS, lateral, math.nan)
+
+
 def test_the_pull_is_the_gain_times_the_lag_saturated_at_track_speed():
     # track_filter_s = one tick: p_lp is the measured position itself.
     config = GovernorConfig(track_gain=0.6, track_speed_mps=0.05, track_filter_s=DT_S)

@@ -35,7 +35,7 @@ import numpy as np
 from manway.controller import ControllerConfig
 from manway.errors import ConfigError, GeometryError
 from manway.experiments.specs import ManwayConfig, OutputConfig, StartConfig
-from manway.geometry import Manway
+from manway.geometry import Manway, ellipse_scale
 from manway.locomotion import Command
 from manway.robot import FEET, FOOT_RADIUS_M, STANDING_HEIGHT_M, RobotModel, wrap_angle, yaw_of
 from manway.safety import (
@@ -162,21 +162,29 @@ class MissionConfig:
 @dataclass(frozen=True)
 class GaitConfig:
     """height_m: the body height both gaits walk at, m; crawl_speed_mps, trot_speed_mps: the
-    reduced model's speed limit while each gait runs (the gait's own limit)."""
+    reduced model's speed limit while each gait runs (within the gait's own limit), m/s;
+    crawl_lateral_speed_mps: its sideways limit (body frame) while the crawl runs, which steps
+    sideways far slower than forwards (CrawlConfig.max_lateral_stride_m), m/s."""
 
     RENAMED: ClassVar[dict[str, str]] = {"height": "height_m"}
 
     height_m: float = STANDING_HEIGHT_M
     crawl_speed_mps: float = 0.08
+    crawl_lateral_speed_mps: float = 0.04
     trot_speed_mps: float = 0.25
 
     def __post_init__(self) -> None:
         positive("gait.height_m", self.height_m)
         positive("gait.crawl_speed_mps", self.crawl_speed_mps)
+        positive("gait.crawl_lateral_speed_mps", self.crawl_lateral_speed_mps)
         positive("gait.trot_speed_mps", self.trot_speed_mps)
 
-    def speed_limit_mps(self, gait: str) -> float:
-        return self.crawl_speed_mps if gait == "crawl" else self.trot_speed_mps
+    def speed_limits_mps(self, gait: str) -> tuple[float, float | None]:
+        """(forward, sideways) speed limits while ``gait`` runs, m/s; sideways None: the same
+        as forward (the trot's limit is a disc)."""
+        if gait == "crawl":
+            return self.crawl_speed_mps, self.crawl_lateral_speed_mps
+        return self.trot_speed_mps, None
 
 
 @dataclass(frozen=True)
@@ -207,6 +215,13 @@ class ApproachConfig:
         in_range("gait.height_m", self.gait.height_m, low, high, "m (both gaits' range)")
         in_range("gait.trot_speed_mps", self.gait.trot_speed_mps, 0.0, trot.max_speed_mps, "m/s")
         in_range("gait.crawl_speed_mps", self.gait.crawl_speed_mps, 0.0, crawl.max_speed_mps, "m/s")
+        in_range(
+            "gait.crawl_lateral_speed_mps",
+            self.gait.crawl_lateral_speed_mps,
+            0.0,
+            crawl.max_lateral_speed_mps,
+            "m/s",
+        )
         # The reduced model never runs faster than the faster gait would follow.
         fastest = max(self.gait.trot_speed_mps, self.gait.crawl_speed_mps)
         in_range("governor.speed_mps", self.governor.speed_mps, 0.0, fastest, "m/s (the gaits')")
@@ -351,13 +366,13 @@ class ApproachMission:
         p = state.q[0:2]
         yaw = yaw_of(state.q)
         yaw_d = self.heading_rad
-        limit = self.config.gait.speed_limit_mps(gait)
+        limit, lateral = self.config.gait.speed_limits_mps(gait)
         v_cmd = np.zeros(2)
         if self.phase == "approach":
             if np.linalg.norm(self.p_ref - self.intermediate_world) < m.intermediate_tolerance_m:
                 self._set_phase(t, "turn")
             else:
-                step = self.governor.step(self.intermediate_world, p, limit)
+                step = self.governor.step(self.intermediate_world, p, limit, lateral, yaw)
                 self.p_ref, self.velocity_world = step.p_ref_world, step.v_ref_world
                 v_cmd = step.v_command_world
                 self.filter_modified += int(step.modified)
@@ -382,7 +397,12 @@ class ApproachMission:
             # their base reference arrives with it; the measured base, which the crawl sways
             # into each support triangle, is not fed back while walking.
             gain = self.goto if self._recentred == 0 else self.hold
-            self.velocity_world = saturate(gain(self._final_ref, self.goal_world), limit)
+            velocity = saturate(gain(self._final_ref, self.goal_world), limit)
+            if lateral is not None:
+                # The gait's own sideways limit, so that the reference walks with its base.
+                vx, vy = velocity.tolist()
+                velocity = velocity * ellipse_scale(vx, vy, limit, lateral, yaw)
+            self.velocity_world = velocity
             self._final_ref = self._final_ref + self.velocity_world * self.dt_s
             if np.linalg.norm(self._final_ref - self.goal_world) < _ARRIVED * m.goal_tolerance_m:
                 self._set_phase(t, "done")

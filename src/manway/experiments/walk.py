@@ -28,6 +28,7 @@ from manway.errors import ConfigError, GeometryError  # noqa: E402
 from manway.experiments.estimation_score import EstimationScorer  # noqa: E402
 from manway.experiments.result import RunResult, deadline_metrics  # noqa: E402
 from manway.experiments.specs import OutputConfig  # noqa: E402
+from manway.geometry import ellipse_scale  # noqa: E402
 from manway.locomotion import Command, TouchdownRecord, arm_pose_q  # noqa: E402
 from manway.robot import FEET, STANDING_HEIGHT_M, RobotModel  # noqa: E402
 from manway.robot.conventions import base_rotation, yaw_of  # noqa: E402
@@ -94,8 +95,16 @@ class WalkConfig:
         # The gait's own limits: a command beyond them would be clipped, not walked.
         gait = self.controller.trot if self.gait == "trot" else self.controller.crawl
         v, w = gait.max_speed_mps, gait.max_yaw_rate_radps
+        lateral = gait.max_lateral_speed_mps if self.gait == "crawl" else v
         in_range("walk.vx_mps", self.vx_mps, -v, v, f"m/s (the {self.gait}'s limit)")
-        in_range("walk.vy_mps", self.vy_mps, -v, v, f"m/s (the {self.gait}'s limit)")
+        in_range("walk.vy_mps", self.vy_mps, -lateral, lateral, f"m/s (the {self.gait}'s limit)")
+        # (a relative 1e-9 over it is rounding, not a faster command)
+        if ellipse_scale(self.vx_mps, self.vy_mps, v, lateral) < 1.0 - 1e-9:
+            raise ConfigError(
+                f"walk.vx_mps, walk.vy_mps ({self.vx_mps}, {self.vy_mps}) m/s exceed the "
+                f"{self.gait}'s speed limit ({v:.4g} m/s forward, {lateral:.4g} m/s sideways, "
+                "an ellipse between)"
+            )
         in_range("walk.wz_radps", self.wz_radps, -w, w, f"rad/s (the {self.gait}'s limit)")
         in_range("walk.duration_s", self.duration_s, _TICK_S, _MAX_DURATION_S, "s")
         if integer("walk.tray", self.tray) not in (0, 1):

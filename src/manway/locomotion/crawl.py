@@ -100,6 +100,13 @@ class CrawlConfig:
         adds its arm pose's shift, :class:`Crawl`).
     max_stride_m: longest foot stride per cycle, m: the speed is limited to
         max_stride_m / (4 T_step).
+    max_lateral_stride_m: longest sideways stride per cycle, m: the sideways speed is limited
+        to max_lateral_stride_m / (4 T_step): a command outside the body-frame ellipse of the two
+        speed limits is scaled into it, its direction kept. A foot steps inwards, towards the body's
+        middle, by half its stride: past about 0.13 m the thigh strikes the trunk (the hip
+        adducted by 0.55 rad) and the feet of a side touch each other, a fall. 0.1 m keeps the
+        hip within about 0.2 rad of its neutral, and within 0.4 rad with the body's sway into
+        each support triangle on top.
     max_yaw_rate_radps: the commanded yaw rate is clipped to this, rad/s.
     height_range_m: the commanded height H is clipped to this (min, max), m.
     stand_tolerance_m: at a zero command, a leg whose next foothold is this close to its last
@@ -108,10 +115,10 @@ class CrawlConfig:
         step back until it finds the ground (the other three feet carry the robot meanwhile).
 
     Defaults: T_step = 0.4 + 0.2 s, a 2.4 s cycle, so 0.1 m/s is a 0.24 m stride (the foot
-    +-0.11 m about the hip point) and the speed limit 0.125 m/s. A 0.4 s shift keeps the base's
-    acceleration below ~3 m/s^2 in steady walking, so the ZMP (CoM - H/g a) stays some 7 cm inside
-    the four feet's polygon while they are all down; while one foot swings the base is at rest
-    and the ZMP is the CoM.
+    +-0.11 m about the hip point) and the speed limit 0.125 m/s forward, 0.042 m/s sideways.
+    A 0.4 s shift keeps the base's acceleration below ~3 m/s^2 in steady walking, so the ZMP
+    (CoM - H/g a) stays some 7 cm inside the four feet's polygon while they are all down; while
+    one foot swings the base is at rest and the ZMP is the CoM.
     """
 
     shift_duration_s: float = 0.4
@@ -122,6 +129,7 @@ class CrawlConfig:
     margin_m: float = 0.03
     com_offset_body_m: tuple[float, float] = (-0.005, 0.0015)
     max_stride_m: float = 0.3
+    max_lateral_stride_m: float = 0.1
     max_yaw_rate_radps: float = 0.3
     height_range_m: tuple[float, float] = (0.20, 0.30)
     stand_tolerance_m: float = 0.01
@@ -132,6 +140,7 @@ class CrawlConfig:
             "shift_duration_s",
             "swing_duration_s",
             "max_stride_m",
+            "max_lateral_stride_m",
             "zmp_margin_m",
             "max_lead_m",
         ):
@@ -160,6 +169,11 @@ class CrawlConfig:
     def max_speed_mps(self) -> float:
         """max_stride_m / cycle_duration_s, m/s."""
         return self.max_stride_m / self.cycle_duration_s
+
+    @property
+    def max_lateral_speed_mps(self) -> float:
+        """max_lateral_stride_m / cycle_duration_s, m/s."""
+        return self.max_lateral_stride_m / self.cycle_duration_s
 
 
 _GRAVITY = 9.81
@@ -389,7 +403,9 @@ class Crawl:
         feet_measured = as_foot_positions(foot_positions_world)
         detected = as_contact(contact)
         p = self.config
-        cmd = command.limited(p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m)
+        cmd = command.limited(
+            p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m, p.max_lateral_speed_mps
+        )
         self._t_prev = t
         self._nominal_xy, self._nominal_yaw = predict_base_xy(
             self._nominal_xy, self._nominal_yaw, cmd.velocity_body, cmd.wz, dt

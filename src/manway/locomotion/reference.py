@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from manway.errors import CommandError, ConfigError
+from manway.geometry import ellipse_scale
 from manway.locomotion.footholds import ReplanFn, TouchdownRecord
 from manway.locomotion.leg_ik import LegGeometry, LegKinematics, a1_legs
 from manway.robot.conventions import base_rotation, yaw_of
@@ -81,21 +82,23 @@ class Command:
         max_speed_mps: float,
         max_yaw_rate_radps: float,
         height_range_m: tuple[float, float],
+        max_lateral_speed_mps: float | None = None,
     ) -> Command:
-        """This command with the planar speed scaled down to ``max_speed_mps`` (direction
-        kept), the yaw rate clipped to +-``max_yaw_rate_radps`` and the height clipped to
-        ``height_range_m`` (min, max)."""
-        speed = math.hypot(self.vx, self.vy)
+        """This command with the planar speed scaled down (direction kept) into the limit, the
+        yaw rate clipped to +-``max_yaw_rate_radps`` and the height clipped to
+        ``height_range_m`` (min, max). The limit is the disc of radius ``max_speed_mps``, or,
+        with ``max_lateral_speed_mps``, the body-frame ellipse of semi-axes ``max_speed_mps``
+        (forward) and ``max_lateral_speed_mps`` (sideways)."""
+        if max_lateral_speed_mps is None:
+            speed = math.hypot(self.vx, self.vy)
+            scale = 1.0 if speed <= max_speed_mps else max_speed_mps / speed
+        else:
+            scale = ellipse_scale(self.vx, self.vy, max_speed_mps, max_lateral_speed_mps)
         lo, hi = height_range_m
-        if (
-            speed <= max_speed_mps
-            and abs(self.wz) <= max_yaw_rate_radps
-            and lo <= self.height <= hi
-        ):
+        if scale == 1.0 and abs(self.wz) <= max_yaw_rate_radps and lo <= self.height <= hi:
             return self  # within the limits (every tick, usually): no new, re-checked command
-        scale = 1.0 if speed <= max_speed_mps else max_speed_mps / speed
         return Command(
-            height=min(max(self.height, height_range_m[0]), height_range_m[1]),
+            height=min(max(self.height, lo), hi),
             vx=self.vx * scale,
             vy=self.vy * scale,
             wz=min(max(self.wz, -max_yaw_rate_radps), max_yaw_rate_radps),

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from manway.errors import CommandError, ConfigError
+from manway.geometry import ellipse_scale
 from manway.safety.barrier import Barrier
 from manway.safety.desired import SaturatedPD, TangentialTieBreak, saturate
 from manway.safety.filter import FilterInfo, SafetyFilter, SafetyFilterConfig
@@ -183,7 +184,12 @@ class ReferenceGovernor:
         return self._p_ref
 
     def step(
-        self, goal_world: np.ndarray, p_measured_world: np.ndarray, speed_limit_mps: float
+        self,
+        goal_world: np.ndarray,
+        p_measured_world: np.ndarray,
+        speed_limit_mps: float,
+        lateral_limit_mps: float | None = None,
+        yaw_rad: float = 0.0,
     ) -> GovernorStep:
         """One tick towards goal_world (m), given the measured base position (m) and the running
         gait's speed limit (m/s):
@@ -193,6 +199,11 @@ class ReferenceGovernor:
             x      <- (p + v T + nu T^2 / 2, v + nu T)
             v_ref  <- sat(v_ref, speed_limit)
             v_cmd  =  v_ref + sat(k_track (p_ref - p_lp), track_speed)
+
+        A gait slower sideways than forward (the crawl) gives ``lateral_limit_mps`` and the
+        heading ``yaw_rad``: sat then scales v_ref into the ellipse of semi-axes speed_limit
+        (along the heading) and lateral_limit, still along v_ref's own direction, so that the
+        reference never runs ahead of what the gait follows.
         """
         p_ref = self._reference()
         goal = _vector("governor.step(goal_world)", goal_world)
@@ -204,6 +215,16 @@ class ReferenceGovernor:
         ):
             raise CommandError(
                 f"governor.step(speed_limit_mps) must be > 0. Got {speed_limit_mps!r}"
+            )
+        if lateral_limit_mps is not None and not (
+            isinstance(lateral_limit_mps, int | float | np.floating)
+            and math.isfinite(lateral_limit_mps)
+            and lateral_limit_mps > 0.0
+            and math.isfinite(yaw_rad)
+        ):
+            raise CommandError(
+                "governor.step(lateral_limit_mps, yaw_rad) must be > 0 and finite. "
+                f"Got {lateral_limit_mps!r}, {yaw_rad!r}"
             )
         c = self.config
         # On floats where numpy's per-call cost exceeds the arithmetic (the same operations).
@@ -218,7 +239,13 @@ class ReferenceGovernor:
             nu, info = self.filter(x, nu)
         x = step_double_integrator(x, nu, self.dt_s)
         self._p_ref = x[:2]
-        self._v_ref = saturate(x[2:], speed_limit_mps)
+        if lateral_limit_mps is None:
+            self._v_ref = saturate(x[2:], speed_limit_mps)
+        else:
+            vx, vy = x[2:].tolist()
+            self._v_ref = x[2:] * ellipse_scale(
+                vx, vy, speed_limit_mps, lateral_limit_mps, float(yaw_rad)
+            )
         pull = saturate(c.track_gain * (self._p_ref - self._p_lp), c.track_speed_mps)
         return GovernorStep(
             p_ref_world=x[:2].copy(),
