@@ -67,12 +67,7 @@ class TransitionConfig:
 
     dt_s: the knot spacing. mu: the foot's friction coefficient (the plant's,
     ContactDesign.foot_friction); mu_plan: the one planned with (<= mu, a margin for the
-    tracking controller). min_foot_force_n, min_roller_force_n: the least normal force of a
-    stance foot and of the stance roller; min_roller_force_up_n: the roller's in the up plan,
-    13 % of the robot's weight (measured per direction, docs/transition.md: an up plan that
-    lets the roller go light while the rear legs land balances the body on the front feet, a
-    line; a down plan re-solved with the same bound tracked worse than with 2 N).
-    support_margin_m: how far inside the support polygon the CoM stays.
+    tracking controller). support_margin_m: how far inside the support polygon the CoM stays.
     env_clearance_m / self_clearance_m: gaps between the body proxies and the trays / each
     other. roller_edge_gap_m: the roller's centre stays this far past the far edge;
     roller_touch_gap_m: where it is set down. limit_margin: the fraction of each joint range,
@@ -88,7 +83,6 @@ class TransitionConfig:
     mu_plan: float = 0.6
     min_foot_force_n: float = 5.0
     min_roller_force_n: float = 2.0
-    min_roller_force_up_n: float = 20.0
     support_margin_m: float = 0.02
     env_clearance_m: float = 0.02
     self_clearance_m: float = 0.01
@@ -108,7 +102,6 @@ class TransitionConfig:
         for name in (
             "min_foot_force_n",
             "min_roller_force_n",
-            "min_roller_force_up_n",
             "support_margin_m",
             "env_clearance_m",
             "self_clearance_m",
@@ -124,7 +117,3 @@ class TransitionConfig:
                 f"roller_edge_gap_m={self.roller_edge_gap_m}"
             )
         object.__setattr__(self, "mjcf_path", Path(self.mjcf_path))
-
-    def min_roller_force(self, direction: str) -> float:
-        """The stance roller's least normal force in the ``direction`` plan, N."""
-        return self.min_roller_force_up_n if direction == "up" else self.min_roller_force_n
