@@ -93,9 +93,11 @@ class WalkConfig:
         choice("experiment", self.experiment, ("walk",))
         choice("walk.gait", self.gait, ("trot", "crawl"))
         # The gait's own limits: a command beyond them would be clipped, not walked.
-        gait = self.controller.trot if self.gait == "trot" else self.controller.crawl
+        crawl = self.controller.crawl
+        gait = self.controller.trot if self.gait == "trot" else crawl
         v, w = gait.max_speed_mps, gait.max_yaw_rate_radps
-        lateral = gait.max_lateral_speed_mps if self.gait == "crawl" else v
+        # The trot's planar limit is a disc, the crawl's an ellipse (slower sideways).
+        lateral = crawl.max_lateral_speed_mps if self.gait == "crawl" else v
         in_range("walk.vx_mps", self.vx_mps, -v, v, f"m/s (the {self.gait}'s limit)")
         in_range("walk.vy_mps", self.vy_mps, -lateral, lateral, f"m/s (the {self.gait}'s limit)")
         # (a relative 1e-9 over it is rounding, not a faster command)
