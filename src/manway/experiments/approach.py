@@ -35,7 +35,7 @@ import numpy as np
 from manway.controller import ControllerConfig
 from manway.errors import ConfigError, GeometryError
 from manway.experiments.specs import ManwayConfig, OutputConfig, StartConfig
-from manway.geometry import Manway, ellipse_scale
+from manway.geometry import Manway
 from manway.locomotion import Command
 from manway.robot import FEET, FOOT_RADIUS_M, STANDING_HEIGHT_M, RobotModel, wrap_angle, yaw_of
 from manway.safety import (
@@ -397,12 +397,10 @@ class ApproachMission:
             # their base reference arrives with it; the measured base, which the crawl sways
             # into each support triangle, is not fed back while walking.
             gain = self.goto if self._recentred == 0 else self.hold
-            velocity = saturate(gain(self._final_ref, self.goal_world), limit)
-            if lateral is not None:
-                # The gait's own sideways limit, so that the reference walks with its base.
-                vx, vy = velocity.tolist()
-                velocity = velocity * ellipse_scale(vx, vy, limit, lateral, yaw)
-            self.velocity_world = velocity
+            # Within the gait's own sideways limit too, so that the reference walks with its base.
+            self.velocity_world = saturate(
+                gain(self._final_ref, self.goal_world), limit, lateral, yaw
+            )
             self._final_ref = self._final_ref + self.velocity_world * self.dt_s
             if np.linalg.norm(self._final_ref - self.goal_world) < _ARRIVED * m.goal_tolerance_m:
                 self._set_phase(t, "done")

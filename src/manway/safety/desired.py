@@ -15,14 +15,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from manway.errors import ConfigError
+from manway.geometry import ellipse_scale
 from manway.safety.barrier import Barrier
 from manway.validation import positive
 
 __all__ = ["SaturatedP", "SaturatedPD", "TangentialTieBreak", "saturate"]
 
 
-def saturate(u: np.ndarray, limit: float) -> np.ndarray:
-    """sat(u, m) = u min(1, m / |u|): scales each (..., 2) vector to norm <= m, keeps direction."""
+def saturate(
+    u: np.ndarray, limit: float, lateral_limit: float | None = None, yaw_rad: float = 0.0
+) -> np.ndarray:
+    """sat(u, m) = u min(1, m / |u|): scales each (..., 2) vector to norm <= m, keeps direction.
+
+    With ``lateral_limit`` (one vector only), the limit is instead the ellipse of semi-axes
+    ``limit`` along the heading ``yaw_rad`` and ``lateral_limit`` across it (a gait slower
+    sideways than forwards); u is still only shortened along its own direction."""
+    if lateral_limit is not None:
+        ux, uy = np.asarray(u, dtype=float).tolist()
+        return np.array([ux, uy]) * ellipse_scale(ux, uy, limit, lateral_limit, yaw_rad)
     u = np.asarray(u, dtype=float)
     if u.shape == (2,) and isinstance(limit, int | float):
         ux, uy = u.tolist()

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from manway.errors import CommandError, ConfigError
-from manway.geometry import ellipse_scale
 from manway.safety.barrier import Barrier
 from manway.safety.desired import SaturatedPD, TangentialTieBreak, saturate
 from manway.safety.filter import FilterInfo, SafetyFilter, SafetyFilterConfig
@@ -239,13 +238,7 @@ class ReferenceGovernor:
             nu, info = self.filter(x, nu)
         x = step_double_integrator(x, nu, self.dt_s)
         self._p_ref = x[:2]
-        if lateral_limit_mps is None:
-            self._v_ref = saturate(x[2:], speed_limit_mps)
-        else:
-            vx, vy = x[2:].tolist()
-            self._v_ref = x[2:] * ellipse_scale(
-                vx, vy, speed_limit_mps, lateral_limit_mps, float(yaw_rad)
-            )
+        self._v_ref = saturate(x[2:], speed_limit_mps, lateral_limit_mps, float(yaw_rad))
         pull = saturate(c.track_gain * (self._p_ref - self._p_lp), c.track_speed_mps)
         return GovernorStep(
             p_ref_world=x[:2].copy(),
