@@ -249,7 +249,8 @@ def test_a_plan_for_another_spacing_is_solved_once_and_cached(tmp_path, monkeypa
     assert (cached.q == plan.q).all()
 
 
-def test_the_shipped_spacing_is_the_shipped_plan(tmp_path):
+def test_the_shipped_spacing_is_the_shipped_plan(tmp_path, monkeypatch):
+    import manway.transition.library as library
     from manway.transition import load_default_plan
     from manway.transition.config import TransitionConfig
     from manway.transition.library import plan_for_spacing, plan_key
@@ -261,4 +262,7 @@ def test_the_shipped_spacing_is_the_shipped_plan(tmp_path):
     a = plan_key("down", TransitionConfig(column=ColumnConfig(spacing_m=0.5)))
     b = plan_key("down", TransitionConfig(column=ColumnConfig(spacing_m=0.51)))
     c = plan_key("up", TransitionConfig(column=ColumnConfig(spacing_m=0.5)))
-    assert len({a, b, c}) == 3
+    # Another formulation of the same problem (its rows changed) is another plan.
+    monkeypatch.setattr(library, "FORMULATION", library.FORMULATION + 1)
+    d = plan_key("down", TransitionConfig(column=ColumnConfig(spacing_m=0.5)))
+    assert len({a, b, c, d}) == 4

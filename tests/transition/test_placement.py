@@ -9,12 +9,13 @@ import pytest
 from manway.errors import GeometryError
 from manway.experiments.transition import column_for
 from manway.geometry import Manway
-from manway.transition import TransitionGeometry, load_default_plan
+from manway.transition import TransitionConfig, TransitionGeometry, load_default_plan
 from manway.transition.placement import place_plan
 
 from .transition_checks import check_collisions, check_contact_forces, check_dynamics
 
 MOVED = Manway(center=(0.8, -0.1), yaw=math.pi)
+CFG = TransitionConfig()
 
 
 @pytest.fixture(scope="module", params=["down", "up"])
@@ -55,7 +56,7 @@ def test_same_motion_in_the_new_manway_frame(robot, plans):
 def test_moved_plan_is_still_physical(robot, plans):
     _, moved = plans
     check_dynamics(moved, robot)
-    check_contact_forces(moved, mu=0.6, min_foot_n=5.0)
+    check_contact_forces(moved, CFG)
     check_collisions(moved, every=10, column=column_for(moved))
 
 

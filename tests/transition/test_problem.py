@@ -32,11 +32,21 @@ from manway.transition.initial_guess import DOWN_WAYPOINTS, keyframes
         ({"spline_velocity_reserve": 0.5}, "spline_velocity_reserve"),
         ({"roller_touch_gap_m": 0.01}, "roller_touch_gap_m"),
         ({"min_foot_force_n": True}, "min_foot_force_n"),
+        ({"min_roller_force_up_n": -1.0}, "min_roller_force_up_n"),
+        ({"midpoint_clearance_m": float("nan")}, "midpoint_clearance_m"),
     ],
 )
 def test_bad_config_is_rejected(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         TransitionConfig(**kwargs)
+
+
+def test_the_roller_force_bound_is_per_direction():
+    config = TransitionConfig(min_roller_force_up_n=30.0, min_roller_force_down_n=3.0)
+    assert config.min_roller_force_n("up") == 30.0
+    assert config.min_roller_force_n("down") == 3.0
+    with pytest.raises(ConfigError, match="direction"):
+        config.min_roller_force_n("sideways")
 
 
 def test_bad_solver_config_and_weights_are_rejected():
@@ -108,12 +118,52 @@ def test_initial_guess_is_static_and_collision_free(problem, guess):
     assert mujoco_collisions(q, held)["worst_m"] == 0.0
 
 
+def test_midpoint_rows_are_the_plate_rows_half_way_and_relaxed_in_the_first_stage(problem):
+    a, b = problem.row_blocks["midpoint"]
+    c0 = problem.row_blocks["clearance"][0]
+    rows = [problem.clearance_info[i] for i in problem.midpoint_rows]
+    assert {r.kind for r in rows} == {"slab", "edge", "cross"}
+    # At rest (v = 0) the half-way pose is the knot's: the distance rows differ by the gaps.
+    q = problem.q_start
+    x = np.r_[q, np.zeros(problem.n_block - 24), q, np.zeros(23)]
+    g = np.array(problem.knot_function()(x, *(s[0] for s in problem.selectors))).ravel()
+    gap = problem.config.env_clearance_m - problem.config.midpoint_clearance_m
+    for r, (i, row) in enumerate(zip(problem.midpoint_rows, rows, strict=True)):
+        if row.kind != "cross" and row.contact is None:
+            assert g[a + r] - g[c0 + i] == pytest.approx(gap, abs=1e-12)
+    # Bounds: a contact's rows are off on intervals where it is held at either end.
+    lbg = problem.lbg_knots[:, a:b]
+    held = ~np.isnan(problem.targets[:, :, 0])
+    for r, row in enumerate(rows):
+        if row.contact is None:
+            assert np.all(lbg[:, r] == 0.0)
+        else:
+            j = CONTACT_POINTS.index(row.contact)
+            off = held[:-1, j] | held[1:, j]
+            assert np.all(np.isneginf(lbg[off, r])) and np.all(lbg[~off, r] == 0.0)
+    # The first stage relaxes exactly the midpoint rows.
+    n = problem.lbg_knots.size
+    first = problem.lbg_knots_only[:n].reshape(problem.lbg_knots.shape)
+    assert np.all(np.isneginf(first[:, a:b]))
+    np.testing.assert_array_equal(
+        np.delete(first, np.s_[a:b], axis=1), np.delete(problem.lbg_knots, np.s_[a:b], axis=1)
+    )
+    np.testing.assert_array_equal(problem.lbg_knots_only[n:], problem.lbg[n:])
+
+
 def test_progress_is_reported_and_an_unconverged_solve_refused(problem):
     calls = []
     solution = solve(problem, progress=calls.append)
-    # IPOPT reports its starting point as well as every iteration.
-    assert [c.iteration for c in calls] == list(range(1, solution.stats["iterations"] + 2))
-    assert all(c.label == "transition down" and c.max_iter == 3 for c in calls)
+    # Two stages (the knots' rows, then all), each reporting its starting point as well as
+    # every iteration.
+    stages = solution.stats["stages"]
+    assert [s["rows"] for s in stages] == ["knots", "all rows"]
+    assert solution.stats["iterations"] == sum(s["iterations"] for s in stages)
+    expected = [
+        (f"transition down ({s['rows']})", i) for s in stages for i in range(1, s["iterations"] + 2)
+    ]
+    assert [(c.label, c.iteration) for c in calls] == expected
+    assert all(c.max_iter == 3 for c in calls)
     assert all(np.isfinite(c.cost) and c.violation >= 0.0 for c in calls)
     assert not solution.stats["success"]
     with pytest.raises(TransitionSolveError, match="Maximum_Iterations_Exceeded") as err:

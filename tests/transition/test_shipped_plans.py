@@ -24,6 +24,7 @@ from .transition_checks import (
     check_limits,
     check_rest_and_knots,
     check_support,
+    tray_gap,
 )
 
 CFG = TransitionConfig()
@@ -66,7 +67,7 @@ def test_limits(plan, robot):
 
 
 def test_contact_forces(plan):
-    check_contact_forces(plan, CFG.mu_plan, CFG.min_foot_force_n)
+    check_contact_forces(plan, CFG)
 
 
 def test_com_in_support_polygon_at_knots(plan, robot):
@@ -89,6 +90,14 @@ def test_held_contacts_stay_put(plan, robot):
 
 def test_no_collision_in_mujoco(plan):
     check_collisions(plan, every=10)
+
+
+def test_links_keep_clear_of_the_trays_between_knots(plan):
+    # The knots keep env_clearance_m between the body's proxies and the trays; a quarter of it
+    # is left on every 5th 1 ms sample in MuJoCo's own geometry (a link cutting past an edge
+    # between two knots where it is tangent to it is not).
+    gap, pair, sample = tray_gap(plan, every=5)
+    assert gap >= 0.25 * CFG.env_clearance_m, (pair, sample)
 
 
 def test_the_roller_carries_weight_while_two_feet_are_up(plan):

@@ -1,5 +1,5 @@
 """Experiment 1 in closed loop: the shipped plans tracked in MuJoCo, and plans for trays 2 in
-closer or further apart (solved here: slow).
+closer or further apart (from the plan cache, solved first if it has none: slow).
 
 Each run must end with all four feet on the target tray, the trunk level and where the plan
 ends, with no contact other than feet and roller on a tray, nothing but the contact points
@@ -16,8 +16,11 @@ from manway.cli import main
 from manway.experiments import load_experiment
 from manway.experiments.transition import TransitionRunConfig, run_transition
 from manway.geometry import TRAY_SPACING_M
-from manway.transition import TransitionConfig, plan_transition, save_plan
+from manway.transition import TransitionConfig, save_plan
+from manway.transition.library import plan_for_spacing
 from manway.world import ColumnConfig
+
+from .transition_checks import tray_gap
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 INCH_M = 0.0254
@@ -93,8 +96,11 @@ def test_a_plan_for_the_other_direction_is_rejected():
 @pytest.mark.parametrize("change_in", [-2, 2])
 def test_trays_two_inches_closer_or_further_apart(tmp_path, direction, change_in):
     column = ColumnConfig(spacing_m=TRAY_SPACING_M + change_in * INCH_M)
-    plan = plan_transition(direction, TransitionConfig(column=column))
+    plan = plan_for_spacing(direction, column.spacing_m)
     assert plan.metadata["geometry"]["d_L_m"] == pytest.approx(column.spacing_m)
+    # The links keep clear of the trays between knots too, in MuJoCo's geometry.
+    gap, pair, sample = tray_gap(plan, column=column)
+    assert gap >= 0.25 * TransitionConfig().env_clearance_m, (pair, sample)
     path = tmp_path / f"transition_{direction}"
     save_plan(plan, path)
     config = load_experiment(

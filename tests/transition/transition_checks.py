@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 
 from manway.robot import RobotModel
 from manway.robot.facts import FOOT_RADIUS_M, ROLLER_RADIUS_M
 from manway.robot.names import CONTACT_POINTS, ROLLER
-from manway.transition import TransitionGeometry, support_margins
+from manway.transition import TransitionConfig, TransitionGeometry, support_margins
 from manway.transition.clearance import mujoco_collisions
 from manway.world import ColumnConfig
 
@@ -23,17 +24,22 @@ def check_limits(plan, robot: RobotModel) -> None:
     assert np.max(np.abs(plan.knot_tau) / lim.effort) <= 1.0
 
 
-def check_contact_forces(plan, mu: float, min_foot_n: float) -> None:
-    """Friction cones of the feet, normal-only roller, zero force off contact."""
+def check_contact_forces(plan, config: TransitionConfig) -> None:
+    """Friction cones of the feet (``config.mu_plan``), normal-only roller, the least normal
+    forces in stance (``config``'s for the plan's direction), zero force off contact."""
+    mu, min_foot_n = config.mu_plan, config.min_foot_force_n
+    min_roller_n = config.min_roller_force_n(plan.direction)
     for forces, active in ((plan.forces, plan.active), (plan.knot_forces, plan.knot_active)):
         feet, on = forces[:, :4], active[:, :4]
         tangential = np.hypot(feet[..., 0], feet[..., 1])
         assert np.all(tangential[on] <= mu * feet[..., 2][on] + 1e-5)
         assert np.all(feet[..., 2][on] >= min_foot_n - 1e-5)
         assert np.all(forces[~active] == 0.0)
-        roller = forces[:, CONTACT_POINTS.index(ROLLER)]
+        j = CONTACT_POINTS.index(ROLLER)
+        roller = forces[:, j]
         assert np.all(np.abs(roller[:, :2]) <= 1e-9)
         assert np.all(roller[:, 2] >= 0.0)
+        assert np.all(roller[active[:, j], 2] >= min_roller_n - 1e-5)
 
 
 def check_support(plan, robot: RobotModel, margin: float) -> None:
@@ -105,3 +111,29 @@ def check_collisions(plan, every: int = 5, column: ColumnConfig | None = None) -
     column = ColumnConfig() if column is None else column
     report = mujoco_collisions(plan.q[::every], allowed[::every], column)
     assert report["worst_m"] == 0.0, report["pairs"]
+
+
+def tray_gap(plan, every: int = 5, column: ColumnConfig | None = None, search_m: float = 0.02):
+    """(gap m, "robot geom/tray geom", sample) of the closest approach of the robot's links (the
+    feet and the roller, which touch the trays, aside) to a tray on every ``every``-th 1 ms
+    sample, in MuJoCo's geometry; a gap of ``search_m`` means none nearer. The links get
+    ``search_m`` of margin, so that MuJoCo's own collision pass finds every pair within it."""
+    from manway.robot.conventions import q_pin_to_mj
+    from manway.world import build_scene, robot_body_ids
+
+    model = build_scene(ColumnConfig() if column is None else column)
+    data = mujoco.MjData(model)
+    on_robot = np.isin(model.geom_bodyid, list(robot_body_ids(model)))
+    links = on_robot.copy()
+    for name in CONTACT_POINTS:
+        links[model.geom(name if name == ROLLER else f"{name}_foot").id] = False
+    model.geom_margin[links] = search_m
+    best = (search_m, "", -1)
+    for i in range(0, len(plan.t), every):
+        data.qpos[:] = q_pin_to_mj(plan.q[i])
+        mujoco.mj_fwdPosition(model, data)
+        for c in data.contact[: data.ncon]:
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if on_robot[g1] != on_robot[g2] and (links[g1] or links[g2]) and c.dist < best[0]:
+                best = (float(c.dist), f"{model.geom(g1).name}/{model.geom(g2).name}", i)
+    return best

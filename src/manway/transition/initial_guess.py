@@ -233,7 +233,10 @@ def _static_solver(
     zero = ca.DM.zeros(nv)
     g_all = problem.knot_function()(ca.vertcat(q, zero, f, tau_n, q, zero), sel_a, sel_b)
     b = problem.row_blocks
-    keep = list(range(b["dynamics"][0], problem.n_rows))
+    # At rest the midpoint rows repeat the knot's with a smaller gap: redundant, and IPOPT
+    # stalls on their degenerate multipliers.
+    mid = range(*b["midpoint"])
+    keep = [i for i in range(b["dynamics"][0], problem.n_rows) if i not in mid]
     sites = problem.f_sites(q)
     arm_idx = problem.robot.actuated_q_index[12:]
     cost = (

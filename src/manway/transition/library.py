@@ -1,9 +1,9 @@
 """Transition plans for tray spacings other than the shipped one, solved once and cached on disk.
 
-A plan is keyed by the SHA-256 of the robot's MJCF and of the whole problem it solves (the
-direction and every field of its :class:`TransitionConfig`), so a changed model or problem is
-a cache miss, never a stale plan. Writes are atomic: the archive and then its header are moved
-into place, and a plan is read only once its header exists.
+A plan is keyed by the SHA-256 of the robot's MJCF and of the whole problem it solves (its
+formulation, the direction and every field of its :class:`TransitionConfig`), so a changed
+model or problem is a cache miss, never a stale plan. Writes are atomic: the archive and then
+its header are moved into place, and a plan is read only once its header exists.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from manway.transition.plan_file import (
     mjcf_sha256,
     save_plan,
 )
+from manway.transition.problem import FORMULATION
 from manway.transition.solve import ProgressFn, plan_transition
 from manway.validation import choice, positive
 from manway.world import ColumnConfig
@@ -43,11 +44,13 @@ def default_cache_dir() -> Path:
 
 
 def plan_key(direction: str, config: TransitionConfig) -> str:
-    """SHA-256 (hex) of the MJCF's hash, the direction and every field of ``config``."""
+    """SHA-256 (hex) of the MJCF's hash, the problem's formulation, the direction and every
+    field of ``config``."""
     problem = dataclasses.asdict(config)
     text = json.dumps(
         {
             "mjcf_sha256": mjcf_sha256(config.mjcf_path),
+            "formulation": FORMULATION,
             "direction": direction,
             "problem": problem,
         },

@@ -18,7 +18,11 @@ from manway.transition.phases import PhaseSchedule, transition_schedule
 from manway.transition.poses import TransitionGeometry, contact_radii, transition_poses
 from manway.transition.symbolic import SymbolicRobot
 
-__all__ = ["MAX_EDGES", "NC", "TransitionProblem"]
+__all__ = ["FORMULATION", "MAX_EDGES", "NC", "TransitionProblem"]
+
+#: The problem's formulation: raised whenever its rows or variables change, so that a cached
+#: plan of an older formulation is never taken for one of this (see :func:`~.library.plan_key`).
+FORMULATION = 2
 
 #: Contact points (the four feet, then the roller: CONTACT_POINTS' order).
 NC = len(CONTACT_POINTS)
@@ -49,10 +53,13 @@ class TransitionProblem:
       on each knot of its stance (feet in 3D, the roller in height only), its velocity zero at
       touch-down;
     - friction cones: a 4-facet pyramid inscribed in the cone of ``mu_plan``, f_z >=
-      ``min_foot_force_n``; the roller a normal force >= ``min_roller_force_n`` only;
+      ``min_foot_force_n``; the roller a normal force >= ``min_roller_force_n(direction)``
+      only;
     - CoM in S_c: the horizontal CoM at least ``support_margin_m`` inside every edge of the
       support polygon of the phase's contacts (the roller included; its vertex moves with it);
-    - psi_inq >= 0: collision avoidance, see :mod:`manway.transition.clearance`;
+    - psi_inq >= 0: collision avoidance, see :mod:`manway.transition.clearance`, on every
+      knot, and its distances to the plates and their edges again half-way along every
+      interval (``midpoint``);
     - limits q in Q, v in V, tau in U (variable bounds), the roller past the far edge, and
       q_0, v_0 = 0, q_N, v_N = 0 fixed: the poses of :mod:`~manway.transition.poses`.
     """
@@ -148,6 +155,16 @@ class TransitionProblem:
             sym, robot, self.body, geo, q, cfg.env_clearance_m, cfg.self_clearance_m
         )
         self.n_clear = clear.shape[0]
+        # Rows kept half-way along each interval too, with their own gap: the distances to the
+        # plates and their edges, which a link can cut past between two knots where it is
+        # tangent to them, and where it crosses the plate's plane.
+        mid, mid_info = clearance_rows(
+            sym, robot, self.body, geo, q, cfg.midpoint_clearance_m, cfg.self_clearance_m
+        )
+        self.midpoint_rows = [
+            i for i, row in enumerate(mid_info) if row.kind in ("slab", "edge", "cross")
+        ]
+        self.f_clear_mid = ca.Function("clear_mid", [q], [mid[self.midpoint_rows]])
         self.f_dyn = ca.Function("dyn", [q, v, a, f_scaled], [tau])
         self.f_sites = ca.Function("sites", [q], [sites_local])
         self.f_com = ca.Function("com", [q], [com_local])
@@ -194,7 +211,10 @@ class TransitionProblem:
         poly = (edge[:, 0] * rel[:, 1] - edge[:, 1] * rel[:, 0]) / length
         cpos = ca.reshape(sites, 3 * NC, 1)
         clear = ca.vertcat(self.f_clear(q0), self.f_swept(q0, q1))
-        g = ca.vertcat(g_int, g_dyn, ca.vertcat(*cones), poly, cpos, clear)
+        # Half-way along the interval's geodesic (q_k (+) v_{k+1} dt / 2, within a few mm of the
+        # 1 ms spline there): an arm swung past an edge it touched on both knots cut 2 cm into it.
+        mid = self.f_clear_mid(self.f_int(q0, 0.5 * dt * v1))
+        g = ca.vertcat(g_int, g_dyn, ca.vertcat(*cones), poly, cpos, clear, mid)
         self.row_blocks = {}
         offset = 0
         for name, n in (
@@ -204,6 +224,7 @@ class TransitionProblem:
             ("support", MAX_EDGES),
             ("contact", 3 * NC),
             ("clearance", self.n_clear),
+            ("midpoint", len(self.midpoint_rows)),
         ):
             self.row_blocks[name] = (offset, offset + n)
             offset += n
@@ -405,7 +426,7 @@ class TransitionProblem:
         ubw[:N, t0:] = 1 - cfg.limit_margin
         lbw[N, t0:] = 0.0
         ubw[N, t0:] = 0.0
-        min_force = [cfg.min_foot_force_n] * 4 + [cfg.min_roller_force_n]
+        min_force = [cfg.min_foot_force_n] * 4 + [cfg.min_roller_force_n(self.direction)]
         for k in range(N + 1):
             active = self.schedule.active(min(k, N - 1))
             for j in range(NC):
@@ -439,6 +460,7 @@ class TransitionProblem:
         s0 = b["support"][0]
         p0 = b["contact"][0]
         k0c = b["clearance"][0]
+        k0m = b["midpoint"][0]
         lbg_td = np.full((len(self._touchdown_knots), 3 * NC), -inf)
         ubg_td = np.full((len(self._touchdown_knots), 3 * NC), inf)
         for i, k in enumerate(self._touchdown_knots):
@@ -472,25 +494,35 @@ class TransitionProblem:
                 else:
                     lbg[k, rows] = target
                     ubg[k, rows] = target
-            in_stance = {
-                name for j, name in enumerate(CONTACT_POINTS) if not np.isnan(self.targets[k, j, 0])
-            }
+            in_stance = self._held(k)
             for r, row in enumerate(self.clearance_info):
                 if row.contact is None or row.contact not in in_stance:
                     lbg[k, k0c + r] = 0.0
+            # A contact held at either end of the interval is near its own surface in between.
+            held = in_stance | self._held(k + 1)
+            for r, i in enumerate(self.midpoint_rows):
+                contact = self.clearance_info[i].contact
+                if contact is None or contact not in held:
+                    lbg[k, k0m + r] = 0.0
         self.selectors = (sel_a, sel_b)
         self.lbg_knots, self.ubg_knots = lbg, ubg
         self.lbg = np.r_[lbg.ravel(), lbg_td.ravel()]
         self.ubg = np.r_[ubg.ravel(), ubg_td.ravel()]
+        # The first stage of a cold solve (see solve.solve): the midpoint rows relaxed.
+        knots_only = lbg.copy()
+        knots_only[:, slice(*b["midpoint"])] = -inf
+        self.lbg_knots_only = np.r_[knots_only.ravel(), lbg_td.ravel()]
+
+    def _held(self, k: int) -> set[str]:
+        """The contact points held at a target on knot ``k``."""
+        return {c for j, c in enumerate(CONTACT_POINTS) if not np.isnan(self.targets[k, j, 0])}
 
     def _check_fixed_ends(self) -> None:
         """The start and end poses must satisfy their own knot's constraints."""
         for name, q in (("start", self.q_start), ("end", self.q_end)):
             values = np.r_[np.array(self.f_clear(q)).ravel(), np.array(self.f_swept(q, q)).ravel()]
             k = 0 if name == "start" else self.N
-            stance = {
-                c for j, c in enumerate(CONTACT_POINTS) if not np.isnan(self.targets[k, j, 0])
-            }
+            stance = self._held(k)
             bad = [
                 (float(v), r)
                 for v, r in zip(values, self.clearance_info, strict=True)

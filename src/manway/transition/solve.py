@@ -100,11 +100,13 @@ class SavedPlan(NamedTuple):
 class _IterationCallback(ca.Callback):
     """IPOPT's iteration callback: hands each iteration's cost and violation to ``progress``."""
 
-    def __init__(self, problem: TransitionProblem, progress: ProgressFn) -> None:
+    def __init__(
+        self, problem: TransitionProblem, lbg: np.ndarray, label: str, progress: ProgressFn
+    ) -> None:
         ca.Callback.__init__(self)
-        self._nx, self._ng = problem.n_w, problem.lbg.size
-        self._lbg, self._ubg = problem.lbg, problem.ubg
-        self._label = f"transition {problem.direction}"
+        self._nx, self._ng = problem.n_w, lbg.size
+        self._lbg, self._ubg = lbg, problem.ubg
+        self._label = label
         self._max_iter = problem.config.solver.max_iter
         self._progress = progress
         self._iteration = 0
@@ -142,7 +144,7 @@ class _IterationCallback(ca.Callback):
 
 
 def _solver(
-    problem: TransitionProblem, warm: bool, progress: ProgressFn | None
+    problem: TransitionProblem, warm: bool, lbg: np.ndarray, label: str, progress: ProgressFn | None
 ) -> tuple[ca.Function, _IterationCallback | None]:
     settings = problem.config.solver
     opts: dict[str, Any] = {
@@ -170,7 +172,7 @@ def _solver(
     callback = None
     if progress is not None:
         # Kept alive beside the solver: CasADi holds only a reference to it.
-        callback = _IterationCallback(problem, progress)
+        callback = _IterationCallback(problem, lbg, label, progress)
         opts["iteration_callback"] = callback
     return ca.nlpsol("transition", "ipopt", problem.nlp, opts), callback
 
@@ -183,16 +185,27 @@ def solve(
     """Run IPOPT from the initial guess of :mod:`~manway.transition.initial_guess` (or from
     ``warm_start``'s primal-dual point), calling ``progress`` after every iteration.
 
+    From the initial guess the solve takes two stages: first with the knots' rows alone (the
+    midpoint rows relaxed), then with every row, warm-started from the first. The guess's links
+    cut past edges between knots; held to the midpoint rows from there, IPOPT wandered (costs
+    15x the optimum's) or stopped in a point of local infeasibility. From the knots' optimum the
+    second stage moves the few links that cut past an edge (13-45 iterations here).
+
     Raises:
         ConfigError: ``warm_start`` comes from a problem of another size.
         TransitionSolveError: IPOPT stopped on an error (an unconverged solve is returned, with
             its status: see :func:`check_solution`).
     """
     t0 = time.perf_counter()
+    stages: list[dict] = []
     if warm_start is None:
         guess = initial_guess(problem)
-        w0, qbar = guess.w, guess.qbar
-        lam = {}
+        qbar = guess.qbar
+        t_guess = time.perf_counter() - t0
+        p = problem.parameters(qbar)
+        first = _ipopt(problem, guess.w, p, {}, problem.lbg_knots_only, "knots", progress)
+        stages.append(first.report)
+        w0, lam = first.w, first.lam
     else:
         if warm_start.w.size != problem.n_w:
             raise ConfigError(
@@ -201,27 +214,19 @@ def solve(
             )
         w0, qbar = warm_start.w, warm_start.stats["qbar"]
         lam = {"lam_g0": warm_start.lam_g, "lam_x0": warm_start.lam_x}
-    t_guess = time.perf_counter() - t0
-    p = problem.parameters(qbar)
-    solver, _callback = _solver(problem, warm_start is not None, progress)
-    t1 = time.perf_counter()
-    try:
-        sol = solver(
-            x0=w0, p=p, lbx=problem.lbw, ubx=problem.ubw, lbg=problem.lbg, ubg=problem.ubg, **lam
-        )
-    except RuntimeError as exc:
-        raise TransitionSolveError(f"transition {problem.direction}: IPOPT failed: {exc}") from None
-    t_solve = time.perf_counter() - t1
-    w = np.array(sol["x"]).ravel()
-    stats = solver.stats()
-    violation = problem.violation(w, p)
+        t_guess = 0.0
+        p = problem.parameters(qbar)
+    last = _ipopt(problem, w0, p, lam, problem.lbg, "all rows", progress)
+    stages.append(last.report)
+    violation = problem.violation(last.w, p)
     report = {
-        "status": stats["return_status"],
-        "success": bool(stats["success"]),
-        "iterations": int(stats["iter_count"]),
-        "cost": float(sol["f"]),
+        "status": last.report["status"],
+        "success": last.report["success"],
+        "iterations": sum(stage["iterations"] for stage in stages),
+        "cost": last.report["cost"],
+        "stages": stages,
         "wall_time_guess_s": t_guess,
-        "wall_time_solve_s": t_solve,
+        "wall_time_solve_s": sum(stage["wall_time_s"] for stage in stages),
         "wall_time_total_s": time.perf_counter() - t0,
         "warm_start": warm_start is not None,
         "violation": violation,
@@ -229,8 +234,51 @@ def solve(
         "qbar": np.asarray(qbar),
         "solver": f"ipopt (casadi {ca.CasadiMeta.version()}), mumps",
     }
-    return _solution(
-        problem, w, p, report, np.array(sol["lam_g"]).ravel(), np.array(sol["lam_x"]).ravel()
+    return _solution(problem, last.w, p, report, last.lam["lam_g0"], last.lam["lam_x0"])
+
+
+class _Stage(NamedTuple):
+    """One IPOPT run: its primal point, its multipliers (as a warm start's keywords), and its
+    report (status, success, iterations, cost, wall time)."""
+
+    w: np.ndarray
+    lam: dict
+    report: dict
+
+
+def _ipopt(
+    problem: TransitionProblem,
+    w0: np.ndarray,
+    p: np.ndarray,
+    lam: dict,
+    lbg: np.ndarray,
+    rows: str,
+    progress: ProgressFn | None,
+) -> _Stage:
+    """IPOPT from ``w0`` (warm when ``lam`` holds multipliers) on the rows' lower bounds
+    ``lbg``."""
+    label = f"transition {problem.direction} ({rows})"
+    solver, _callback = _solver(problem, bool(lam), lbg, label, progress)
+    t1 = time.perf_counter()
+    try:
+        sol = solver(x0=w0, p=p, lbx=problem.lbw, ubx=problem.ubw, lbg=lbg, ubg=problem.ubg, **lam)
+    except RuntimeError as exc:
+        raise TransitionSolveError(f"{label}: IPOPT failed: {exc}") from None
+    stats = solver.stats()
+    return _Stage(
+        w=np.array(sol["x"]).ravel(),
+        lam={
+            "lam_g0": np.array(sol["lam_g"]).ravel(),
+            "lam_x0": np.array(sol["lam_x"]).ravel(),
+        },
+        report={
+            "rows": rows,
+            "status": stats["return_status"],
+            "success": bool(stats["success"]),
+            "iterations": int(stats["iter_count"]),
+            "cost": float(sol["f"]),
+            "wall_time_s": time.perf_counter() - t1,
+        },
     )
 
 
