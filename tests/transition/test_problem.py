@@ -32,21 +32,13 @@ from manway.transition.initial_guess import DOWN_WAYPOINTS, keyframes
         ({"spline_velocity_reserve": 0.5}, "spline_velocity_reserve"),
         ({"roller_touch_gap_m": 0.01}, "roller_touch_gap_m"),
         ({"min_foot_force_n": True}, "min_foot_force_n"),
-        ({"min_roller_force_up_n": -1.0}, "min_roller_force_up_n"),
+        ({"min_roller_force_n": -1.0}, "min_roller_force_n"),
         ({"midpoint_clearance_m": float("nan")}, "midpoint_clearance_m"),
     ],
 )
 def test_bad_config_is_rejected(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         TransitionConfig(**kwargs)
-
-
-def test_the_roller_force_bound_is_per_direction():
-    config = TransitionConfig(min_roller_force_up_n=30.0, min_roller_force_down_n=3.0)
-    assert config.min_roller_force_n("up") == 30.0
-    assert config.min_roller_force_n("down") == 3.0
-    with pytest.raises(ConfigError, match="direction"):
-        config.min_roller_force_n("sideways")
 
 
 def test_bad_solver_config_and_weights_are_rejected():

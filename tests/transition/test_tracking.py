@@ -101,6 +101,40 @@ def test_clock_waits_for_an_undetected_touchdown_and_keeps_the_old_supports(robo
     np.testing.assert_array_equal(tick.stance, plan.active[gate])
 
 
+def test_a_probed_roller_is_held_at_its_measured_height_not_pressed_into_the_tray(robot, plan):
+    """Seen after 0.2 s of probing, the roller's reference goes to the height it is measured at
+    (the probe's 1 cm would otherwise press it into the tray for its whole stance); its x and
+    y stay the plan's, since it rolls."""
+    gate = _first_touchdown(plan, "roller")
+    tracker = PlanTracker(robot, plan)
+    roller = CONTACT_POINTS.index("roller")
+    frame = robot.roller_frames[0]
+    for i in range(gate - 1):
+        tracker.step(_observed(_state(plan, i), plan.active[i]))
+    blind = plan.active[gate - 1].copy()
+    for _ in range(200):
+        tracker.step(_observed(_state(plan, gate - 1), blind))
+    seen = blind.copy()
+    seen[roller] = True
+    for _ in range(TrackingConfig().debounce_ticks):
+        tracker.step(_observed(_state(plan, gate - 1), seen))
+    # Measured with the extender 1 cm out: the roller off the plan's point in x and z.
+    for _ in range(3):
+        i = tracker.index
+        state = _state(plan, i)
+        state.q[robot.actuated_q_index[-1]] += 0.01
+        _, tick = tracker.step(_observed(state, plan.active[i] | seen))
+    robot.forward(state.q)
+    measured = robot.data.oMf[frame].translation.copy()
+    robot.forward(plan.q[tick.index])
+    planned = robot.data.oMf[frame].translation.copy()
+    robot.forward(tick.q_d)
+    reference = robot.data.oMf[frame].translation
+    assert abs(measured - planned).max() > 4e-3
+    assert reference[2] == pytest.approx(measured[2], abs=1e-3)
+    np.testing.assert_allclose(reference[:2], planned[:2], atol=1e-3)
+
+
 def test_gives_up_after_max_wait_and_holds_the_pose(robot, plan):
     gate = _first_touchdown(plan, "roller")
     tracker = PlanTracker(robot, plan, TrackingConfig(max_wait_s=0.05))

@@ -26,9 +26,9 @@ def check_limits(plan, robot: RobotModel) -> None:
 
 def check_contact_forces(plan, config: TransitionConfig) -> None:
     """Friction cones of the feet (``config.mu_plan``), normal-only roller, the least normal
-    forces in stance (``config``'s for the plan's direction), zero force off contact."""
+    forces in stance (``config``'s), zero force off contact."""
     mu, min_foot_n = config.mu_plan, config.min_foot_force_n
-    min_roller_n = config.min_roller_force_n(plan.direction)
+    min_roller_n = config.min_roller_force_n
     for forces, active in ((plan.forces, plan.active), (plan.knot_forces, plan.knot_active)):
         feet, on = forces[:, :4], active[:, :4]
         tangential = np.hypot(feet[..., 0], feet[..., 1])

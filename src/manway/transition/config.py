@@ -67,9 +67,10 @@ class TransitionConfig:
 
     dt_s: the knot spacing. mu: the foot's friction coefficient (the plant's,
     ContactDesign.foot_friction); mu_plan: the one planned with (<= mu, a margin for the
-    tracking controller). min_foot_force_n: the least normal force of a foot in stance.
-    min_roller_force_up_n / min_roller_force_down_n: the roller's, per direction (see
-    :meth:`min_roller_force_n`). support_margin_m: how far inside
+    tracking controller). min_foot_force_n / min_roller_force_n: the least normal force of a
+    foot / the roller in stance; the roller's is 13 % of the robot's weight, so that it is a
+    support the body leans on (planned at 2 N, it carried next to nothing while two feet were
+    up, and a few per cent of model error tipped the body). support_margin_m: how far inside
     the support polygon the CoM stays. env_clearance_m / self_clearance_m: gaps between the
     body proxies and the trays / each other on the knots. midpoint_clearance_m: the gap to the
     trays half-way between knots, where it only guards against a link cutting past an edge (or
@@ -87,8 +88,7 @@ class TransitionConfig:
     mu: float = 0.8
     mu_plan: float = 0.6
     min_foot_force_n: float = 5.0
-    min_roller_force_up_n: float = 20.0
-    min_roller_force_down_n: float = 2.0
+    min_roller_force_n: float = 20.0
     support_margin_m: float = 0.02
     env_clearance_m: float = 0.02
     midpoint_clearance_m: float = 0.01
@@ -108,8 +108,7 @@ class TransitionConfig:
         positive("mu_plan", self.mu_plan)
         for name in (
             "min_foot_force_n",
-            "min_roller_force_up_n",
-            "min_roller_force_down_n",
+            "min_roller_force_n",
             "support_margin_m",
             "env_clearance_m",
             "midpoint_clearance_m",
@@ -126,16 +125,3 @@ class TransitionConfig:
                 f"roller_edge_gap_m={self.roller_edge_gap_m}"
             )
         object.__setattr__(self, "mjcf_path", Path(self.mjcf_path))
-
-    def min_roller_force_n(self, direction: str) -> float:
-        """The roller's least normal force in stance, N, going ``direction``.
-
-        Up, 13 % of the robot's weight: planned at 2 N, the roller carried next to nothing for
-        0.3 s while the rear feet climbed, the body balanced on the front feet, and a few per
-        cent of model error tipped it 4 cm off the plan. Down keeps 2 N: its plan solved at
-        20 N (the same light window, knots 45-47) reaches the arm's yaw further (1.1 rad), and
-        the tracker lags it by a quarter (it lags every plan's arm yaw so), enough for the
-        forearm to touch the upper tray; no descent has failed on the light roller.
-        """
-        choice("direction", direction, ("down", "up"))
-        return self.min_roller_force_up_n if direction == "up" else self.min_roller_force_down_n

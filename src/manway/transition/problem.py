@@ -53,8 +53,7 @@ class TransitionProblem:
       on each knot of its stance (feet in 3D, the roller in height only), its velocity zero at
       touch-down;
     - friction cones: a 4-facet pyramid inscribed in the cone of ``mu_plan``, f_z >=
-      ``min_foot_force_n``; the roller a normal force >= ``min_roller_force_n(direction)``
-      only;
+      ``min_foot_force_n``; the roller a normal force >= ``min_roller_force_n`` only;
     - CoM in S_c: the horizontal CoM at least ``support_margin_m`` inside every edge of the
       support polygon of the phase's contacts (the roller included; its vertex moves with it);
     - psi_inq >= 0: collision avoidance, see :mod:`manway.transition.clearance`, on every
@@ -426,7 +425,7 @@ class TransitionProblem:
         ubw[:N, t0:] = 1 - cfg.limit_margin
         lbw[N, t0:] = 0.0
         ubw[N, t0:] = 0.0
-        min_force = [cfg.min_foot_force_n] * 4 + [cfg.min_roller_force_n(self.direction)]
+        min_force = [cfg.min_foot_force_n] * 4 + [cfg.min_roller_force_n]
         for k in range(N + 1):
             active = self.schedule.active(min(k, N - 1))
             for j in range(NC):

@@ -24,7 +24,8 @@ model work on the simulated robot:
   planned base pose the foot is at the latched point: the QP then tracks the planned base with
   a leg reference that agrees with the contact it holds. When the foot lifts off, the
   correction decays with time constant ``release_tau_s`` (no step in the reference). The
-  roller only holds its height (it rolls and slides on the tray), so it is not latched.
+  roller rolls and slides on the tray: only its height is latched (which also ends its
+  probe, whose depth would otherwise press it into the tray for the whole stance).
 
 Conventions: Pinocchio's (see :mod:`manway.robot.conventions`); contact points are the
 ``*_foot_site`` and ``roller_site`` frames (the spheres' centres), in
@@ -44,7 +45,7 @@ from manway.control.impedance import ImpedanceConfig, ImpedanceIntegrator
 from manway.control.wbc import WBCConfig, WBCResult, WholeBodyQP
 from manway.errors import CommandError, ConfigError
 from manway.robot import RobotModel
-from manway.robot.names import CONTACT_POINTS
+from manway.robot.names import CONTACT_POINTS, ROLLER
 from manway.transition.plan_file import TransitionPlan
 from manway.types import MotorCommand, Observation
 
@@ -52,6 +53,7 @@ __all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_corrections"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _N = len(CONTACT_POINTS)
+_ROLLER = CONTACT_POINTS.index(ROLLER)
 
 
 @dataclass(frozen=True)
@@ -212,7 +214,7 @@ class PlanTracker:
         # Contacts whose current stance the robot has confirmed: latch where they are.
         # A non-finite measurement latches NaN, which the corrections skip (and the QP falls
         # back on): the next finite one latches again.
-        latching = np.flatnonzero(self._stance[:4] & down[:4])
+        latching = np.flatnonzero(self._stance & down)
         if latching.size:
             self._latch[latching] = self._frame_positions(state.q)[latching]
         if self._settle_from is None:
@@ -285,6 +287,9 @@ class PlanTracker:
                 target = np.array([0.0, 0.0, -self._probe[c]])
                 if latched[c]:
                     target += self._latch[c] - data.oMf[frame].translation
+                    if c == _ROLLER:
+                        # It rolls and slides: only its height is held.
+                        target[:2] = 0.0
                 jacobian = pin.getFrameJacobian(model, data, frame, _LWA)
                 jacobians.append(jacobian[:3, self._limbs[c]])
                 targets.append(target)
