@@ -262,6 +262,13 @@ def test_the_shipped_spacing_is_the_shipped_plan(tmp_path, monkeypatch):
     a = plan_key("down", TransitionConfig(column=ColumnConfig(spacing_m=0.5)))
     b = plan_key("down", TransitionConfig(column=ColumnConfig(spacing_m=0.51)))
     c = plan_key("up", TransitionConfig(column=ColumnConfig(spacing_m=0.5)))
+    # The same model at another path is the same plan.
+    from manway.robot.description import MJCF_PATH
+
+    moved = tmp_path / "robot.xml"
+    moved.write_bytes(MJCF_PATH.read_bytes())
+    elsewhere = TransitionConfig(column=ColumnConfig(spacing_m=0.5), mjcf_path=moved)
+    assert plan_key("down", elsewhere) == a
     # Another formulation of the same problem (its rows changed) is another plan.
     monkeypatch.setattr(library, "FORMULATION", library.FORMULATION + 1)
     d = plan_key("down", TransitionConfig(column=ColumnConfig(spacing_m=0.5)))

@@ -45,8 +45,10 @@ def default_cache_dir() -> Path:
 
 def plan_key(direction: str, config: TransitionConfig) -> str:
     """SHA-256 (hex) of the MJCF's hash, the problem's formulation, the direction and every
-    field of ``config``."""
+    field of ``config`` but the MJCF's path (its content is the hash: the same model installed
+    elsewhere is the same plan)."""
     problem = dataclasses.asdict(config)
+    del problem["mjcf_path"]
     text = json.dumps(
         {
             "mjcf_sha256": mjcf_sha256(config.mjcf_path),
