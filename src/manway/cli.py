@@ -130,8 +130,18 @@ def _report(result: RunResult, out: Path) -> int:
 def _cmd_transition_plan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from manway.errors import ConfigError
+    from manway.geometry import TRAY_SPACING_M
     from manway.transition import default_plan_path, main_plan
+    from manway.transition.library import transition_config
 
+    spacing_m = TRAY_SPACING_M if args.spacing_m is None else args.spacing_m
+    config = transition_config(spacing_m, args.tray_above)
+    if args.out is None and (args.tray_above or args.spacing_m is not None):
+        raise ConfigError(
+            "--tray-above and --spacing-m solve another problem than the shipped plan's: "
+            "give --out PATH"
+        )
     target = default_plan_path(args.direction) if args.out is None else args.out
     # Checked before the solve: a minute of IPOPT must not end on an unwritable path.
     _check_out_dir(target.parent)
@@ -144,7 +154,7 @@ def _cmd_transition_plan(args: argparse.Namespace) -> int:
         bar.set_postfix(cost=f"{step.cost:.4g}", violation=f"{step.violation:.1e}")
 
     try:
-        saved = main_plan(args.direction, args.out, progress=progress)
+        saved = main_plan(args.direction, args.out, progress=progress, config=config)
     finally:
         bar.close()
     print(json.dumps(saved.plan.metadata.get("solver", {}), indent=2, default=str))
@@ -249,6 +259,17 @@ def _parser() -> argparse.ArgumentParser:
     t = tsub.add_parser("plan", help="solve a transition and save it (default: the shipped plan)")
     t.add_argument("--direction", choices=["down", "up"], required=True)
     t.add_argument("--out", type=Path, default=None, help="npz path (default: the shipped plan)")
+    t.add_argument(
+        "--spacing-m",
+        type=float,
+        default=None,
+        help="tray spacing, m (default: the shipped plans')",
+    )
+    t.add_argument(
+        "--tray-above",
+        action="store_true",
+        help="below the column's top: keep clear of the tray above, the arm low at both ends",
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_transition_plan)
 

@@ -20,7 +20,7 @@ import numpy as np
 from manway.errors import GeometryError
 from manway.geometry import TRAY_SPACING_M, Manway, geometry_errors
 from manway.robot.description import MJCF_PATH, ContactConfig
-from manway.validation import boolean, finite, finite_array, positive
+from manway.validation import boolean, finite, finite_array, integer, positive
 
 __all__ = [
     "ColumnConfig",
@@ -325,17 +325,20 @@ def manway_column(
     start_yaw_rad: float = 0.0,
     spacing_m: float = ColumnConfig.spacing_m,
     thickness_m: float = ColumnConfig.thickness_m,
+    trays_above: int = 0,
 ) -> ColumnConfig:
-    """The experiments' column: ``manway`` in the top tray, a solid tray below, the column
-    centred on the manway. ``start_xy_m`` defaults to 0.3 m before the manway's -x edge.
+    """The experiments' column: ``manway`` in tray ``trays_above`` (the top one by default)
+    under that many solid trays, a solid tray below, the column centred on the manway.
+    ``start_xy_m`` defaults to 0.3 m before the manway's -x edge.
 
     No wall: nothing in an experiment reaches it, and its collision checks cost about a third
     of each physics step (it is drawn in the default scene only)."""
     if start_xy_m is None:
         x, y = manway.to_world(np.array([-0.5 * manway.size_x - 0.3, 0.0]))
         start_xy_m = (float(x), float(y))
+    above = (TrayConfig(manway=None),) * integer("trays_above", trays_above, minimum=0)
     return ColumnConfig(
-        trays=(TrayConfig(manway=manway), TrayConfig(manway=None)),
+        trays=(*above, TrayConfig(manway=manway), TrayConfig(manway=None)),
         spacing_m=spacing_m,
         thickness_m=thickness_m,
         column_center_m=manway.center,

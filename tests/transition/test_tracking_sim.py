@@ -20,28 +20,10 @@ from manway.transition import TransitionConfig, save_plan
 from manway.transition.library import plan_for_spacing
 from manway.world import ColumnConfig
 
-from .transition_checks import tray_gap
+from .transition_checks import check_tracked, tray_gap
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 INCH_M = 0.0254
-
-
-def _check(metrics: dict, direction: str) -> None:
-    assert metrics["direction"] == direction
-    assert metrics["success"], metrics
-    assert metrics["plan_completed"] and not metrics["aborted"]
-    assert metrics["final_feet_on_target_tray"] == ["FL", "FR", "RL", "RR"]
-    assert metrics["unplanned_collisions"] == 0, metrics["unplanned_pairs_first_t_s"]
-    assert metrics["min_clearance_to_manway_edges_m"] > 0.0
-    assert metrics["final_base_position_error_m"] < 0.01
-    assert metrics["final_base_orientation_error_rad"] < 0.03
-    assert max(abs(a) for a in metrics["final_tilt_rad"]) < 0.05
-    assert metrics["max_base_position_error_m"] < 0.10
-    assert metrics["max_torque_ratio"] <= 1.0
-    assert metrics["qp_failures"] == 0
-    # The clock waits for touch-downs, but not for long: the plan is tracked, not replaced.
-    assert metrics["waited_for_touchdown_s"] < 1.0
-    assert metrics["duration_s"] == pytest.approx(8.0 + metrics["waited_for_touchdown_s"], abs=0.01)
 
 
 def test_down_through_the_cli(tmp_path):
@@ -51,14 +33,14 @@ def test_down_through_the_cli(tmp_path):
         main(["run", str(path), "--out", str(out), "--quiet", "--set", "output.video=false"]) == 0
     )
     metrics = json.loads((out / "metrics.json").read_text())
-    _check(metrics, "down")
+    check_tracked(metrics, "down")
     assert (out / "fig6.png").stat().st_size > 10_000
     assert metrics["config"]["direction"] == "down"
 
 
 def test_up():
     config = load_experiment(EXPERIMENTS / "transition_up.toml", ["output.video=false"])
-    _check(run_transition(config).metrics, "up")
+    check_tracked(run_transition(config).metrics, "up")
 
 
 def test_down_at_another_manway_placement():
@@ -66,7 +48,7 @@ def test_down_at_another_manway_placement():
     on) and shifted: the same run."""
     overrides = ["output.video=false", "manway.center_m=[0.8,-0.1]", f"manway.yaw_rad={math.pi}"]
     config = load_experiment(EXPERIMENTS / "transition_down.toml", overrides)
-    _check(run_transition(config).metrics, "down")
+    check_tracked(run_transition(config).metrics, "down")
 
 
 def test_bad_experiment_files_are_rejected(tmp_path):
@@ -106,4 +88,4 @@ def test_trays_two_inches_closer_or_further_apart(tmp_path, direction, change_in
     config = load_experiment(
         EXPERIMENTS / f"transition_{direction}.toml", [f"plan='{path}'", "output.video=false"]
     )
-    _check(run_transition(config).metrics, direction)
+    check_tracked(run_transition(config).metrics, direction)

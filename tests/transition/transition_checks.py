@@ -5,6 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pinocchio as pin
+import pytest
 
 from manway.robot import RobotModel
 from manway.robot.facts import FOOT_RADIUS_M, ROLLER_RADIUS_M
@@ -137,3 +138,22 @@ def tray_gap(plan, every: int = 5, column: ColumnConfig | None = None, search_m:
             if on_robot[g1] != on_robot[g2] and (links[g1] or links[g2]) and c.dist < best[0]:
                 best = (float(c.dist), f"{model.geom(g1).name}/{model.geom(g2).name}", i)
     return best
+
+
+def check_tracked(metrics: dict, direction: str) -> None:
+    """A transition run's metrics: it succeeded, on the plan, without a collision."""
+    assert metrics["direction"] == direction
+    assert metrics["success"], metrics
+    assert metrics["plan_completed"] and not metrics["aborted"]
+    assert metrics["final_feet_on_target_tray"] == ["FL", "FR", "RL", "RR"]
+    assert metrics["unplanned_collisions"] == 0, metrics["unplanned_pairs_first_t_s"]
+    assert metrics["min_clearance_to_manway_edges_m"] > 0.0
+    assert metrics["final_base_position_error_m"] < 0.01
+    assert metrics["final_base_orientation_error_rad"] < 0.03
+    assert max(abs(a) for a in metrics["final_tilt_rad"]) < 0.05
+    assert metrics["max_base_position_error_m"] < 0.10
+    assert metrics["max_torque_ratio"] <= 1.0
+    assert metrics["qp_failures"] == 0
+    # The clock waits for touch-downs, but not for long: the plan is tracked, not replaced.
+    assert metrics["waited_for_touchdown_s"] < 1.0
+    assert metrics["duration_s"] == pytest.approx(8.0 + metrics["waited_for_touchdown_s"], abs=0.01)

@@ -65,6 +65,7 @@ __all__ = [
     "TransitionRun",
     "TransitionRunConfig",
     "column_for",
+    "plan_tray",
     "run_transition",
     "track",
     "track_ticks",
@@ -118,18 +119,30 @@ class TransitionRunConfig:
         integer("clearance_every_ms", self.clearance_every_ms, minimum=1)
 
 
-def column_for(plan: TransitionPlan) -> ColumnConfig:
-    """The column a plan was made in: its manway on the top tray, a solid tray below."""
+def _geometry(plan: TransitionPlan) -> TransitionGeometry:
+    """The plan's geometry, its upper tray one of a column whose top is at z = 0."""
     try:
         geometry = TransitionGeometry.from_dict(plan.metadata["geometry"])
-    except (KeyError, TypeError) as exc:
+        geometry.tray_index()
+    except (KeyError, TypeError, GeometryError) as exc:
         raise ConfigError(f"the plan's metadata has no usable geometry: {exc}") from None
-    if geometry.upper_z_m != 0.0:
-        raise ConfigError(
-            f"the plan's upper tray is at z={geometry.upper_z_m} m; the column's top tray is at 0"
-        )
+    return geometry
+
+
+def plan_tray(plan: TransitionPlan) -> int:
+    """The index of the tray whose manway ``plan`` goes through (0: the column's top)."""
+    return _geometry(plan).tray_index()
+
+
+def column_for(plan: TransitionPlan) -> ColumnConfig:
+    """The column a plan was made in: its manway in the tray it names (under solid trays when it
+    is not the top one), a solid tray below."""
+    geometry = _geometry(plan)
     return manway_column(
-        geometry.manway, spacing_m=geometry.spacing_m, thickness_m=geometry.thickness_m
+        geometry.manway,
+        spacing_m=geometry.spacing_m,
+        thickness_m=geometry.thickness_m,
+        trays_above=geometry.tray_index(),
     )
 
 
@@ -269,7 +282,7 @@ def run_transition(
     column = column_for(plan)
     plant = MuJoCoPlant(column=column)
     plant.reset(q=plan.q[0])
-    scene = SceneTruth(plant, column)
+    scene = SceneTruth(plant, column, plan_tray(plan))
     video = out_dir / "run.mp4" if out_dir is not None and config.output.video else None
     recorder = None
     if video is not None:
@@ -363,7 +376,8 @@ def track(
     )
     scorer = _TransitionScorer(scene, tracker, config, dt, bar, ticks)
     if sensing is None:
-        sensing = make_sensing(config.sensing, plant, config.manway.manway(), robot=robot)
+        tray_z_m = float(plan.metadata["geometry"]["upper_z_m"])
+        sensing = make_sensing(config.sensing, plant, config.manway.manway(), tray_z_m, robot)
     if estimation is None:
         estimation = EstimationScorer(sensing, ticks)
     clipped = plant.clipped_ticks
@@ -388,7 +402,7 @@ def track(
         aborted=scorer.aborted,
         unplanned_pairs=scorer.unplanned_pairs,
     )
-    target = 1 if plan.direction == "down" else 0
+    target = plan_tray(plan) + (1 if plan.direction == "down" else 0)
     run.final_tray_feet = scene.feet_on_tray(target)
     run.metrics = transition_metrics(run, robot, config, target)
     run.metrics["torque_clipped_ticks"] = {
@@ -440,7 +454,7 @@ def transition_metrics(
     own = np.abs(q[:, iq] - a["q_d"][:, iq])
     from_plan = np.abs(q[:, iq] - plan.q[idx][:, iq])
     roll, pitch = roll_pitch(q[-1])
-    ground = -plan.metadata["geometry"]["d_L_m"] if target_tray == 1 else 0.0
+    ground = -target_tray * plan.metadata["geometry"]["d_L_m"]
     height = float(q[-1, 2] - ground)
     unplanned = int(np.sum(a["unplanned"]))
     final_pos_err, final_rot_err = _base_error(plan.q[-1], q[-1])

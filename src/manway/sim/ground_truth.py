@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from manway.errors import ConfigError
 from manway.geometry import Manway
 from manway.robot.names import CONTACT_POINTS, FEET, ROLLER
 from manway.sim.plant import MuJoCoPlant
@@ -69,16 +70,20 @@ def unplanned_contacts(plant: MuJoCoPlant) -> list[tuple[str, str]]:
 
 class SceneTruth:
     """The scene's geometry as the simulator has it: contact points by tray, the plates that
-    border the top tray's manway, the robot's collision geoms."""
+    border the manway of tray ``tray`` (the one the robot walks up to or climbs through), the
+    robot's collision geoms."""
 
-    def __init__(self, plant: MuJoCoPlant, column: ColumnConfig) -> None:
+    def __init__(self, plant: MuJoCoPlant, column: ColumnConfig, tray: int = 0) -> None:
         m = plant.model
         self.plant = plant
         # The contact points' bodies and geoms share their names; CONTACT_POINTS order.
         self.contact_bodies = [c if c == ROLLER else f"{c}_foot" for c in CONTACT_POINTS]
         self.contact_geoms = [m.geom(name).id for name in self.contact_bodies]
         self._contact_index = {g: i for i, g in enumerate(self.contact_geoms)}
-        manway = column.trays[0].manway
+        if not 0 <= tray < len(column.trays):
+            raise ConfigError(f"tray must be in 0..{len(column.trays) - 1}. Got {tray!r}")
+        self.tray = tray
+        manway = column.trays[tray].manway
         self.edge_geoms = []
         self.tray_of_geom = {}
         for g in range(m.ngeom):
@@ -86,7 +91,8 @@ class SceneTruth:
             if not name.startswith("tray"):
                 continue
             self.tray_of_geom[g] = int(name[4 : name.index("_")])
-            if manway is not None and name.startswith("tray0_plate") and _borders(m, g, manway):
+            own_plate = name.startswith(f"tray{tray}_plate")
+            if manway is not None and own_plate and _borders(m, g, manway):
                 self.edge_geoms.append(g)
         robot = robot_body_ids(m)
         robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in robot]
@@ -98,9 +104,10 @@ class SceneTruth:
         self._fromto = np.zeros(6)
 
     def see_through_upper_tray(self) -> None:
-        """Draw the upper tray translucent: the robot spends half a transition under it."""
+        """Draw the manway's tray and those above it translucent: the robot spends half a
+        transition under it."""
         for g, k in self.tray_of_geom.items():
-            if k == 0:
+            if k <= self.tray:
                 self.plant.model.geom_rgba[g, 3] = 0.35
 
     def feet_on_tray(self, tray: int) -> list[str]:

@@ -21,6 +21,9 @@ Rows of psi_inq (each must be >= 0; all distances in m):
   radius t/2 at its middle. This keeps an edge from cutting into a link whose end points are both
   outside the plate;
 - ``floor``: height of every sphere above the lower tray, minus r and the clearance;
+- ``ceiling`` (below the column's top only): depth of every sphere and of both ends of every
+  capsule under the tray above, minus r and the clearance (the plate is a plane, so a capsule is
+  nearest it at an end);
 - ``side``: (d_h/2 - r - clearance)^2 - y^2 for the legs' outer spheres, so the side edges of
   the hole, which run along x, are never touched (the robot crosses the hole head first);
 - ``self``: arm spheres outside the trunk box and away from the front legs' capsules, and each
@@ -99,8 +102,8 @@ class Capsule:
 
 @dataclass(frozen=True)
 class ClearanceRow:
-    """What one row of psi_inq measures: ``kind`` (slab/edge/floor/side/self), the body part,
-    the obstacle, and the contact whose stance switches the row off (or None)."""
+    """What one row of psi_inq measures: ``kind`` (slab/edge/floor/ceiling/side/cross/self), the
+    body part, the obstacle, and the contact whose stance switches the row off (or None)."""
 
     kind: str
     part: str
@@ -289,6 +292,7 @@ def clearance_rows(
     }
     t = geometry.thickness_m
     slabs = (("near", geometry.near_x, 1.0), ("far", geometry.far_x, -1.0))
+    ceiling = geometry.ceiling_z
     rows: list[Expr] = []
     info: list[ClearanceRow] = []
     edges = [(name, ca.DM([x, -0.5 * t])) for name, x, _ in slabs]
@@ -300,12 +304,19 @@ def clearance_rows(
         info.append(ClearanceRow("slab", s.name, "upper_tray", s.contact))
         rows.append(c[2] - geometry.lower_z - s.radius - margin)
         info.append(ClearanceRow("floor", s.name, "lower_tray", s.contact))
+        if ceiling is not None:
+            rows.append(ceiling - c[2] - s.radius - env_clearance)
+            info.append(ClearanceRow("ceiling", s.name, "tray_above", None))
         if s.name in body.side_spheres:
             y_max = 0.5 * geometry.d_h - s.radius - env_clearance
             rows.append(y_max**2 - c[1] ** 2)
             info.append(ClearanceRow("side", s.name, "side_edges", s.contact))
     for cap in body.capsules:
         a, b = segs[cap.name]
+        if ceiling is not None:
+            for end, p in (("a", a), ("b", b)):
+                rows.append(ceiling - p[2] - cap.radius - env_clearance)
+                info.append(ClearanceRow("ceiling", f"{cap.name}_{end}", "tray_above", None))
         for name, centre in edges:
             d = point_segment_distance(centre, ca.vertcat(a[0], a[2]), ca.vertcat(b[0], b[2]))
             rows.append(d - 0.5 * t - cap.radius - env_clearance)

@@ -9,7 +9,7 @@ from manway.errors import ConfigError
 from manway.robot.description import MJCF_PATH
 from manway.transition.compiled import COMPILE_FLAGS
 from manway.transition.phases import PhaseDurationsConfig
-from manway.transition.poses import PoseConfig
+from manway.transition.poses import PoseConfig, TransitionGeometry
 from manway.validation import choice, in_range, integer, nonnegative, positive
 from manway.world import ColumnConfig
 
@@ -65,6 +65,10 @@ class SolverConfig:
 class TransitionConfig:
     """Everything that defines a transition problem (SI units).
 
+    column, tray: the transition goes through the manway of ``column.trays[tray]`` to the tray
+    below; below the column's top (tray > 0) the tray above bounds the robot from above, and
+    the poses' arms must fit under it (``poses.upper_arm_q`` = ARM_LOW_Q: see
+    :func:`~manway.transition.library.transition_config`).
     dt_s: the knot spacing. mu: the foot's friction coefficient (the plant's,
     ContactDesign.foot_friction); mu_plan: the one planned with (<= mu, a margin for the
     tracking controller). min_foot_force_n / min_roller_force_n: the least normal force of a
@@ -82,6 +86,7 @@ class TransitionConfig:
     """
 
     column: ColumnConfig = field(default_factory=ColumnConfig)
+    tray: int = 0
     poses: PoseConfig = field(default_factory=PoseConfig)
     durations: PhaseDurationsConfig = field(default_factory=PhaseDurationsConfig)
     dt_s: float = 0.1
@@ -102,6 +107,9 @@ class TransitionConfig:
     mjcf_path: Path = MJCF_PATH
 
     def __post_init__(self) -> None:
+        integer("tray", self.tray, minimum=0)
+        # A tray out of the column, or one without a manway, is refused here, before a solve.
+        TransitionGeometry.from_column(self.column, self.tray)
         positive("dt_s", self.dt_s)
         mu = positive("mu", self.mu)
         in_range("mu_plan", self.mu_plan, 0.0, mu)

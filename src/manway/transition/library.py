@@ -1,4 +1,5 @@
-"""Transition plans for tray spacings other than the shipped one, solved once and cached on disk.
+"""Transition plans for tray spacings other than the shipped one, and for trays below the
+column's top, solved once and cached on disk.
 
 A plan is keyed by the SHA-256 of the robot's MJCF and of the whole problem it solves (its
 formulation, the direction and every field of its :class:`TransitionConfig`), so a changed
@@ -16,7 +17,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from manway.geometry import TRAY_SPACING_M
+from manway.geometry import TRAY_SPACING_M, Manway
+from manway.robot.description import ARM_LOW_Q
 from manway.transition.config import TransitionConfig
 from manway.transition.plan_file import (
     PlanFileError,
@@ -26,12 +28,13 @@ from manway.transition.plan_file import (
     mjcf_sha256,
     save_plan,
 )
+from manway.transition.poses import PoseConfig
 from manway.transition.problem import FORMULATION
 from manway.transition.solve import ProgressFn, plan_transition
-from manway.validation import choice, positive
-from manway.world import ColumnConfig
+from manway.validation import boolean, choice, positive
+from manway.world import ColumnConfig, TrayConfig
 
-__all__ = ["default_cache_dir", "plan_for_spacing", "plan_key"]
+__all__ = ["default_cache_dir", "plan_for_spacing", "plan_key", "transition_config"]
 
 #: A spacing within this of the shipped one is the shipped one (its plan is the package's), m.
 _SAME_SPACING_M = 1e-9
@@ -62,25 +65,43 @@ def plan_key(direction: str, config: TransitionConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def transition_config(spacing_m: float, tray_above: bool = False) -> TransitionConfig:
+    """The problem of a transition between trays ``spacing_m`` apart through the default manway:
+    at the column's top (the shipped plans' problem at the shipped spacing), or, with
+    ``tray_above``, below another tray, with the arm in its low pose at both ends (the stowed
+    arm does not fit under the tray above). The placement moves it to any manway of that size
+    on any tray (:func:`~manway.transition.placement.place_plan`)."""
+    spacing_m = positive("spacing_m", spacing_m)
+    if not boolean("tray_above", tray_above):
+        return TransitionConfig(column=ColumnConfig(spacing_m=spacing_m))
+    trays = (TrayConfig(manway=None), TrayConfig(manway=Manway()), TrayConfig(manway=None))
+    return TransitionConfig(
+        column=ColumnConfig(trays=trays, spacing_m=spacing_m),
+        tray=1,
+        poses=PoseConfig(upper_arm_q=ARM_LOW_Q),
+    )
+
+
 def plan_for_spacing(
     direction: str,
     spacing_m: float,
     cache_dir: Path | None = None,
     progress: ProgressFn | None = None,
+    tray_above: bool = False,
 ) -> TransitionPlan:
-    """The ``direction`` plan for trays ``spacing_m`` apart (m): the shipped plan at the
-    shipped spacing; else the cached plan of this model and problem, solved and cached first
-    if there is none (``plan_transition``, about 40 s).
+    """The ``direction`` plan of :func:`transition_config` (trays ``spacing_m`` apart, m; with
+    ``tray_above``, below the column's top): the shipped plan at the shipped spacing and the
+    column's top; else the cached plan of this model and problem, solved and cached first if
+    there is none (``plan_transition``, 1.5-2 min).
 
     Raises:
         ConfigError: a direction other than down/up, or a spacing that is not > 0.
         TransitionSolveError: the solve failed (nothing is cached).
     """
     choice("direction", direction, ("down", "up"))
-    spacing_m = positive("spacing_m", spacing_m)
-    if abs(spacing_m - TRAY_SPACING_M) <= _SAME_SPACING_M:
+    config = transition_config(spacing_m, tray_above)
+    if not tray_above and abs(spacing_m - TRAY_SPACING_M) <= _SAME_SPACING_M:
         return load_default_plan(direction)
-    config = TransitionConfig(column=ColumnConfig(spacing_m=spacing_m))
     cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
     stem = cache_dir / f"transition_{direction}_{plan_key(direction, config)[:20]}"
     if stem.with_suffix(".json").is_file():

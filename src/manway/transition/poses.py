@@ -56,12 +56,16 @@ class TransitionGeometry:
         spacing_m: d_L, upper tray top to lower tray top, m.
         thickness_m: plate thickness, m.
         upper_z_m: world height of the upper tray's top surface, m.
+        tray_above: another tray lies ``spacing_m`` above the upper one (the upper tray is not
+            the column's top). The transition treats it as a solid plate: it never reaches
+            into that tray's own manway, wherever it is, so one plan serves every placement.
     """
 
     manway: Manway = field(default_factory=Manway)
     spacing_m: float = 0.458
     thickness_m: float = 0.02
     upper_z_m: float = 0.0
+    tray_above: bool = False
 
     def __post_init__(self) -> None:
         for name in ("spacing_m", "thickness_m"):
@@ -74,10 +78,14 @@ class TransitionGeometry:
                 f"geometry.thickness_m={self.thickness_m} must be smaller than "
                 f"spacing_m={self.spacing_m}"
             )
+        if not isinstance(self.tray_above, bool):
+            raise GeometryError(
+                f"geometry.tray_above must be true or false. Got {self.tray_above!r}"
+            )
 
     @classmethod
     def from_column(cls, column: ColumnConfig, tray: int = 0) -> TransitionGeometry:
-        """The manway of tray ``tray`` and the tray below it."""
+        """The manway of tray ``tray``, the tray below it and, below the top, the one above."""
         if not 0 <= tray < len(column.trays) - 1:
             raise GeometryError(f"tray must be in 0..{len(column.trays) - 2}. Got {tray!r}")
         manway = column.trays[tray].manway
@@ -88,6 +96,7 @@ class TransitionGeometry:
             spacing_m=column.spacing_m,
             thickness_m=column.thickness_m,
             upper_z_m=column.tray_top_z(tray),
+            tray_above=tray > 0,
         )
 
     @property
@@ -112,6 +121,28 @@ class TransitionGeometry:
     def lower_z(self) -> float:
         """Lower tray's top, manway frame, m."""
         return -self.spacing_m
+
+    def tray_index(self) -> int:
+        """The upper tray's index in a column whose top tray is at z = 0.
+
+        Raises:
+            GeometryError: ``upper_z_m`` is not a whole number of spacings below 0, or
+                ``tray_above`` disagrees with it.
+        """
+        above = -self.upper_z_m / self.spacing_m
+        k = round(above)
+        if abs(above - k) > 1e-9 or k < 0 or self.tray_above != (k > 0):
+            raise GeometryError(
+                f"an upper tray at z={self.upper_z_m} m"
+                f"{' under another tray' if self.tray_above else ' at the top'} is no tray of "
+                f"a column whose top is at 0 and whose trays are {self.spacing_m} m apart"
+            )
+        return k
+
+    @property
+    def ceiling_z(self) -> float | None:
+        """The underside of the tray above, manway frame, m (None at the column's top)."""
+        return self.spacing_m - self.thickness_m if self.tray_above else None
 
     def world_rotation(self) -> np.ndarray:
         """R (3x3): manway frame -> world."""
@@ -141,6 +172,7 @@ class TransitionGeometry:
             "d_L_m": self.spacing_m,
             "thickness_m": self.thickness_m,
             "upper_z_m": self.upper_z_m,
+            "tray_above": self.tray_above,
         }
 
     @classmethod
@@ -158,6 +190,7 @@ class TransitionGeometry:
                 spacing_m=values["d_L_m"],
                 thickness_m=values["thickness_m"],
                 upper_z_m=values["upper_z_m"],
+                tray_above=values["tray_above"],
             )
         except KeyError as err:
             raise GeometryError(f"geometry dict lacks {err.args[0]!r}: {values!r}") from None

@@ -67,7 +67,7 @@ class TransitionProblem:
         self.direction = direction
         self.config = config
         self.schedule: PhaseSchedule = transition_schedule(direction, config.durations, config.dt_s)
-        self.geometry = TransitionGeometry.from_column(config.column)
+        self.geometry = TransitionGeometry.from_column(config.column, config.tray)
         self.robot = RobotModel(config.mjcf_path)
         self.sym = SymbolicRobot(self.robot.model)
         self.foot_radius, self.roller_radius = contact_radii(config.mjcf_path)
@@ -156,12 +156,12 @@ class TransitionProblem:
         self.n_clear = clear.shape[0]
         # Rows kept half-way along each interval too, with their own gap: the distances to the
         # plates and their edges, which a link can cut past between two knots where it is
-        # tangent to them, and where it crosses the plate's plane.
+        # tangent to them, where it crosses the plate's plane, and to the tray above.
         mid, mid_info = clearance_rows(
             sym, robot, self.body, geo, q, cfg.midpoint_clearance_m, cfg.self_clearance_m
         )
         self.midpoint_rows = [
-            i for i, row in enumerate(mid_info) if row.kind in ("slab", "edge", "cross")
+            i for i, row in enumerate(mid_info) if row.kind in ("slab", "edge", "cross", "ceiling")
         ]
         self.f_clear_mid = ca.Function("clear_mid", [q], [mid[self.midpoint_rows]])
         self.f_dyn = ca.Function("dyn", [q, v, a, f_scaled], [tau])
