@@ -135,3 +135,37 @@ def test_a_plan_for_other_trays_is_refused_before_anything_runs(tmp_path):
     config = load_experiment(EXPERIMENT, [f"descent.plan='{tmp_path / 'down'}'"])
     with pytest.raises(ConfigError, match="apart"):
         run_descent(config)
+
+
+LOWER_TRAY = ["approach.tray=1", 'approach.controller.arm_pose="low"']
+
+
+def test_on_a_lower_tray_the_plans_are_the_ones_made_below_the_top():
+    """The main job on the second tray: its plans are the library's made under a tray above,
+    placed at the approach's manway in that tray, and they chain; the robot starts standing
+    on that tray with the arm low."""
+    from manway.experiments.approach import approach_column
+    from manway.experiments.transition import plan_tray
+    from manway.experiments.walk import start_q
+    from manway.robot import RobotModel
+    from manway.robot.description import ARM_LOW_Q
+
+    config = load_experiment(EXPERIMENT, LOWER_TRAY)
+    column = approach_column(config.approach)
+    down = descent_plan(config, column.spacing_m)
+    up = ascent_plan(config, down, column.spacing_m)
+    assert plan_tray(down) == plan_tray(up) == 1
+    assert down.metadata["geometry"]["tray_above"] and up.metadata["geometry"]["tray_above"]
+    top = descent_plan(load_experiment(EXPERIMENT))
+    assert down.q[0, 2] == pytest.approx(top.q[0, 2] - column.spacing_m, abs=0.02)
+    robot = RobotModel()
+    q = start_q(robot, column, 1, "low")
+    assert q[2] == pytest.approx(robot.standing_q[2] - column.spacing_m)
+    assert q[robot.actuated_q_index[12:]] == pytest.approx(ARM_LOW_Q)
+
+
+def test_on_a_lower_tray_a_plan_made_at_the_top_is_refused(tmp_path):
+    save_plan(load_plan(default_plan_path("down")), tmp_path / "down")
+    config = load_experiment(EXPERIMENT, [*LOWER_TRAY, f"descent.plan='{tmp_path / 'down'}'"])
+    with pytest.raises(ConfigError, match="no tray"):
+        descent_plan(config)

@@ -50,7 +50,7 @@ from manway.sim.plant import PlantConfig
 from manway.sim.sensing import SensingConfig
 from manway.sim.tick_records import TickRecords
 from manway.types import Observation
-from manway.validation import in_range, nonnegative, positive
+from manway.validation import in_range, integer, nonnegative, positive
 from manway.world import ColumnConfig, manway_column
 
 __all__ = [
@@ -189,9 +189,15 @@ class GaitConfig:
 
 @dataclass(frozen=True)
 class ApproachConfig:
-    """experiments/approach.toml: every parameter of the experiment, the controller's too."""
+    """experiments/approach.toml: every parameter of the experiment, the controller's too.
+
+    tray: the column's tray the robot walks on and whose manway it walks to (0: the top one;
+    below it, under as many solid trays, with the arm in its low pose: stowed, the robot does
+    not fit under the tray above).
+    """
 
     experiment: str = "approach"
+    tray: int = 0
     manway: ManwayConfig = field(default_factory=ManwayConfig)
     start: StartConfig = field(default_factory=StartConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -206,6 +212,12 @@ class ApproachConfig:
     def __post_init__(self) -> None:
         if self.experiment != "approach":
             raise ConfigError(f"experiment must be 'approach'. Got {self.experiment!r}")
+        integer("tray", self.tray, minimum=0)
+        if self.tray > 0 and self.controller.arm_pose != "low":
+            raise ConfigError(
+                f"tray={self.tray} is under another tray, where the arm must be low: set "
+                f'controller.arm_pose = "low" (got {self.controller.arm_pose!r})'
+            )
         # At least one control tick (the plant's period), so that a run has a state to judge.
         in_range("mission.timeout_s", self.mission.timeout_s, _TICK_S, math.inf, "s")
         trot, crawl = self.controller.trot, self.controller.crawl
@@ -457,5 +469,11 @@ def enforced_barrier(config: ApproachConfig) -> EllipseBarrier:
 
 
 def approach_column(config: ApproachConfig) -> ColumnConfig:
-    """The column of the experiment: its manway on the top tray, a solid tray below."""
-    return manway_column(config.manway.manway(), config.start.position_m, config.start.yaw_rad)
+    """The column of the experiment: its manway in tray ``config.tray`` under that many solid
+    trays, a solid tray below."""
+    return manway_column(
+        config.manway.manway(),
+        config.start.position_m,
+        config.start.yaw_rad,
+        trays_above=config.tray,
+    )

@@ -21,6 +21,7 @@ from manway.experiments.approach import (
 )
 from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult, deadline_metrics, failure
+from manway.experiments.walk import TrayAboveClearance, start_q
 from manway.locomotion import a1_legs
 from manway.robot import FEET, RobotModel, wrap_angle, yaw_of
 from manway.safety import ReachableReplanner
@@ -46,8 +47,10 @@ __all__ = [
 #: A touchdown is a contact that begins after the foot was off this long: a stance foot that
 #: flickers for a tick is not a new step, s.
 _DEBOUNCE_S = 0.03
-#: A foot centre this low (m, world; the tray surface is z = 0) is below the tray's surface.
-_SUNK_Z_M = -0.01
+#: A foot centre this far below its tray's surface (m) is below the surface.
+_SUNK_DEPTH_M = 0.01
+#: A touchdown this far below the tray's surface (m) is on no tray surface: in the hole.
+_HOLE_DEPTH_M = 0.05
 
 
 class _ApproachScorer:
@@ -55,9 +58,16 @@ class _ApproachScorer:
     touchdowns, feet sunk into the hole) and the mission's end."""
 
     def __init__(
-        self, mission: ApproachMission, robot: RobotModel, progress: Any, capacity: int = 4096
+        self,
+        mission: ApproachMission,
+        robot: RobotModel,
+        progress: Any,
+        capacity: int = 4096,
+        tray_z_m: float = 0.0,
     ) -> None:
         self.mission, self.robot, self.progress = mission, robot, progress
+        #: The surface of the tray the robot walks on (world z, m).
+        self.tray_z_m = tray_z_m
         #: Per tick: time (s), the true q, the gait running ("crawl" or "trot") and whether
         #: the whole-body QP solved.
         self.records = TickRecords(
@@ -118,7 +128,8 @@ class _ApproachScorer:
         feet = self.robot.foot_positions(truth.q)
         # A foot whose centre sinks below the tray surface over the hole has stepped into the
         # manway even if it never touches anything (it hangs in the hole): once per entry.
-        below = (feet[:, 2] < _SUNK_Z_M) & self.mission.manway.contains(feet[:, :2])
+        sunk = feet[:, 2] < self.tray_z_m - _SUNK_DEPTH_M
+        below = sunk & self.mission.manway.contains(feet[:, :2])
         for i in np.flatnonzero(below & ~self._sunk):
             self.entries.append((t, FEET[i]))
         self._sunk = below
@@ -196,12 +207,14 @@ def simulate_approach(
     policy = WalkingPolicy(
         controller, mission, mission.gait_h, replanner=replanner, height_m=config.gait.height_m
     )
+    tray_z_m = plant.column.tray_top_z(config.tray)
     if sensing is None:
-        sensing = make_sensing(config.sensing, plant, mission.manway, robot=robot)
+        sensing = make_sensing(config.sensing, plant, mission.manway, tray_z_m, robot)
     ticks = approach_ticks(config, plant)
     if estimation is None:
         estimation = EstimationScorer(sensing, ticks)
-    scorer = _ApproachScorer(mission, robot, progress, ticks)
+    scorer = _ApproachScorer(mission, robot, progress, ticks, tray_z_m)
+    above = TrayAboveClearance(plant, config.tray) if config.tray > 0 else None
     clipped = plant.clipped_ticks, controller.impedance.clipped_ticks
     extra = hooks(mission, replanner) if hooks is not None else ()
     loop = simulate(
@@ -209,11 +222,20 @@ def simulate_approach(
         policy,
         sensing,
         ticks,
-        hooks=(FallMonitor(), scorer, estimation, *((run_log,) if run_log else ()), *extra),
+        hooks=(
+            FallMonitor(ground_z_m=tray_z_m),
+            scorer,
+            estimation,
+            *((run_log,) if run_log else ()),
+            *((above,) if above else ()),
+            *extra,
+        ),
         recorder=recorder,
     )
     run = ApproachRun({}, loop, scorer, mission, controller, replanner, sensing, estimation)
     run.metrics = approach_metrics(run)
+    if above is not None:
+        run.metrics.update(above.metrics())
     run.metrics.update(estimation.metrics(plant.config.control_dt_s))
     run.metrics["torque_clipped_ticks"] = {
         "plant": plant.clipped_ticks - clipped[0],
@@ -247,7 +269,9 @@ def approach_metrics(run: ApproachRun) -> dict[str, Any]:
     q = np.asarray(sc.q)
     p = q[:, 0:2]
     in_manway = [
-        td for td in sc.touchdowns if mission.manway.contains(td[2][:2]) or td[2][2] < -0.05
+        td
+        for td in sc.touchdowns
+        if mission.manway.contains(td[2][:2]) or td[2][2] < sc.tray_z_m - _HOLE_DEPTH_M
     ]
     # A resumed approach drives a controller that walked before it: its own switches only.
     switches = [
@@ -356,7 +380,7 @@ def run_approach(
 
     if plant is None:
         plant = MuJoCoPlant(column=approach_column(config))
-    plant.reset()
+    plant.reset(q=start_q(RobotModel(), plant.column, config.tray, config.controller.arm_pose))
     video = out_dir / "run.mp4" if out_dir is not None and config.output.video else None
     recorder = Recorder(plant.model, video, fps=config.output.fps) if video else None
     bar = tqdm(total=int(config.mission.timeout_s), unit="sim s", disable=not progress)

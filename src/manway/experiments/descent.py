@@ -50,6 +50,7 @@ from manway.experiments.approach_run import (
 from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult, failure
 from manway.experiments.transition import TransitionRunConfig, track, track_ticks
+from manway.experiments.walk import start_q
 from manway.geometry import TRAY_SPACING_M
 from manway.locomotion import Command, Crawl
 from manway.mission import (
@@ -226,15 +227,21 @@ class DescentConfig:
 
 
 def _placed(config: DescentConfig, name: str, spacing_m: float) -> TransitionPlan:
-    """The ``descent`` or ``ascent`` stage's plan at the approach's manway, turned by pi: its
-    file, or the plan library's for trays ``spacing_m`` apart (the shipped plan at the shipped
-    spacing)."""
+    """The ``descent`` or ``ascent`` stage's plan at the approach's manway, turned by pi, in the
+    approach's tray: its file, or the plan library's for trays ``spacing_m`` apart (at the
+    column's top, the shipped plan at the shipped spacing; below it, the plan made under a tray
+    above)."""
     stage = getattr(config, name)
-    plan = load_plan(stage.plan) if stage.plan else plan_for_spacing(stage.direction, spacing_m)
+    tray = config.approach.tray
+    plan = (
+        load_plan(stage.plan)
+        if stage.plan
+        else plan_for_spacing(stage.direction, spacing_m, tray_above=tray > 0)
+    )
     if plan.direction != stage.direction:
         raise ConfigError(f"{name}.plan {stage.plan} goes {plan.direction}, not {stage.direction}")
     try:
-        return place_plan(plan, config.approach.manway.turned())
+        return place_plan(plan, config.approach.manway.turned(), upper_z_m=-tray * spacing_m)
     except GeometryError as exc:
         raise ConfigError(f"approach.manway: {exc}") from None
 
@@ -401,9 +408,10 @@ def _gather(
     estimation: EstimationScorer,
     run_log: RunLog,
     watch: StageWatch,
+    ground_z_m: float,
 ) -> dict[str, Any]:
-    """Re-place the four feet with the crawl; returns the gather's metrics. ``watch`` stops
-    it on a fault."""
+    """Re-place the four feet with the crawl on the tray at ``ground_z_m``; returns the
+    gather's metrics. ``watch`` stops it on a fault."""
     targets = robot.foot_positions(plan.q[0])
     controller.locomotion.set_replan(_GatherFootholds(targets[:, :2]))
     crawl = controller.locomotion.gaits["crawl"]
@@ -420,7 +428,7 @@ def _gather(
         policy,
         sensing,
         int(round(spec.timeout_s / plant.config.control_dt_s)),
-        hooks=(FallMonitor(), end, estimation, run_log, watch),
+        hooks=(FallMonitor(ground_z_m=ground_z_m), end, estimation, run_log, watch),
         recorder=recorder,
     )
     state = plant.state()
@@ -499,6 +507,8 @@ class _MainJob:
         self.walking: ApproachRun | None = None
         self.height_m = config.approach.gait.height_m
         self.watch: StageWatch | None = None
+        #: The surface of the tray the walking stages walk on (world z, m).
+        self.tray_z_m = plant.column.tray_top_z(config.approach.tray)
         self.sensing: Sensing | None = None
         self.estimation: EstimationScorer | None = None
 
@@ -644,6 +654,7 @@ class _MainJob:
             self.estimation,
             self.log,
             watch,
+            self.tray_z_m,
         )
         crawl = self.walking.controller.locomotion.gaits["crawl"]
         assert isinstance(crawl, Crawl)
@@ -747,7 +758,13 @@ class _MainJob:
                 policy,
                 self.sensing,
                 int(round(self.config.mission.safe_stop_s / _TICK_S)),
-                hooks=(FallMonitor(), self.estimation, self.log, watch, _StandEnd(crawl)),
+                hooks=(
+                    FallMonitor(ground_z_m=self.tray_z_m),
+                    self.estimation,
+                    self.log,
+                    watch,
+                    _StandEnd(crawl),
+                ),
                 recorder=self.recorder,
             )
             stop.update(
@@ -781,8 +798,9 @@ def run_descent(
         )
     if plant is None:
         plant = MuJoCoPlant(column=column)
-    plant.reset()
-    scene = SceneTruth(plant, column)
+    tray, arm_pose = config.approach.tray, config.approach.controller.arm_pose
+    plant.reset(q=start_q(RobotModel(), plant.column, tray, arm_pose))
+    scene = SceneTruth(plant, column, tray)
     output = config.approach.output
     video = out_dir / "run.mp4" if out_dir is not None and output.video else None
     recorder = None

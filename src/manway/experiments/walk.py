@@ -137,13 +137,14 @@ def start_q(robot: RobotModel, column: ColumnConfig, tray: int, arm_pose: str) -
 
 class TrayAboveClearance:
     """Scorer (ground truth): the least distance, over the run, from the robot's collision
-    geoms to the underside of the solid tray above the one it walks on, and the ticks on which
-    any robot geom touches that tray.
+    geoms to the underside of the tray above the one it walks on, and the ticks on which any
+    robot geom touches that tray.
 
     Each geom's highest point is exact for MuJoCo's primitives (sphere: z + r; capsule, axis
     a: z + |a_z| h + r; cylinder: z + |a_z| h + r sqrt(1 - a_z^2); box: z + sum_i |R_zi| s_i)
-    and its bounding sphere otherwise; the tray above is a flat plate at
-    ``underside_z_m`` over the whole column (no manway in it), so the clearance is the
+    and its bounding sphere otherwise; the tray above is taken as a flat plate at
+    ``underside_z_m`` over the whole column (its manway, if it has one, counts as plate: under
+    the hole the figure is the clearance the robot would have there), so the clearance is the
     underside's height minus the highest point. Negative: the robot pierces the plate.
 
     Attributes:
@@ -154,8 +155,8 @@ class TrayAboveClearance:
     def __init__(self, plant: MuJoCoPlant, tray: int) -> None:
         m = plant.model
         column = plant.column
-        if tray < 1 or column.trays[tray - 1].manway is not None:
-            raise GeometryError(f"tray {tray} has no solid tray above it in this column")
+        if not 1 <= tray < len(column.trays):
+            raise GeometryError(f"tray {tray} has no tray above it in this column")
         self.underside_z_m = column.tray_top_z(tray - 1) - column.thickness_m
         bodies = robot_body_ids(m)
         geoms = [
