@@ -222,3 +222,11 @@ def test_the_plans_below_the_top_are_tracked_in_mujoco(plan_below_top, tmp_path)
     assert metrics["final_base_height_above_target_m"] == pytest.approx(
         plan.q[-1, 2] + target * SPACING_M, abs=0.01
     )
+
+
+def test_the_cli_solves_a_plan_below_the_top_only_into_a_file_of_its_own(capsys):
+    from manway.cli import main
+
+    assert main(["transition", "plan", "--direction", "down", "--tray-above", "--quiet"]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert main(["transition", "plan", "--direction", "up", "--spacing-m", "0.5"]) == 2
