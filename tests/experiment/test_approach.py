@@ -147,24 +147,19 @@ def test_the_ideal_sensing_ablation_still_runs():
 
 
 @pytest.mark.slow
-def test_on_a_lower_tray_with_the_low_arm_every_layer_keeps_the_robot_safe():
-    """The approach on the second tray of three, under the top one, the arm low: the trot, the
-    switch to the crawl at h_gait, the re-planned footholds and the filter, on the robot's own
-    sensing, up to the first time the mission's reference reaches the goal (35 s; where the
-    robot then settles is the same code as on the top tray, tested above). Nothing touches the
-    tray above, which stays more than 4 cm over the robot."""
-    m = _run(["tray=1", 'controller.arm_pose="low"', "mission.timeout_s=36.0"]).metrics
-    assert not m["fell"], m["fall_reason"]
-    assert m["final_phase"] == "done"
-    assert m["goal_position_error_m"] < 0.10
-    assert m["min_h_path_paper"] >= 0.0
-    assert m["touchdowns_in_manway"] == 0 and m["feet_into_manway"] == 0
-    assert m["unplanned_collision_ticks"] == 0, m["unplanned_pairs_first_t_s"]
+def test_on_a_lower_tray_with_the_low_arm_the_approach_succeeds_and_clears_the_tray_above():
+    """The approach on the second tray of three, under the top one, the arm low, on the robot's
+    own sensing: the same checks as on the top tray, and it ends before its timeout (judged
+    between two crawl steps, where the base also stops but swayed, its rests were never close
+    enough and it ran out the 90 s). Nothing touches the tray above, which stays more than
+    4 cm over the robot."""
+    result = _run(["tray=1", 'controller.arm_pose="low"'])
+    _assert_safe_success(result)
+    m = result.metrics
+    assert m["sim_duration_s"] < 0.9 * load_experiment(EXPERIMENT).mission.timeout_s
     assert m["tray_above_contact_ticks"] == 0
     assert m["min_clearance_to_tray_above_m"] > 0.04
-    assert [s[1:] for s in m["gait_switches"]][:2] == [["trot", "crawl"], ["crawl", "trot"]]
     assert m["replanned_footholds"] > 0
-    assert m["estimation"]["position_error_max_m"] < 0.02
 
 
 def test_below_the_top_the_arm_must_be_low():

@@ -172,7 +172,13 @@ def test_at_a_zero_command_the_crawl_settles_its_feet_then_stands_at_rest_on_the
     assert refs[first].t > 3.0 + CONFIG.step_duration_s
     assert all(p == "stand" for p in phases[first:])
     assert all(r.all_in_contact for r in refs[first:])
-    settled = refs[first + int(CONFIG.step_duration_s / DT)]
+    # Before it, the shift to the stand's point: the base moves, so the crawl is not yet
+    # standing, although its base reference starts that shift at rest (end of a swing).
+    shifting = [k for k, p in enumerate(phases) if p == "shift_stand"]
+    assert shifting and shifting[-1] == first - 1 and phases[shifting[0] - 1].startswith("swing_")
+    np.testing.assert_array_equal(refs[shifting[0]].base_velocity_world, np.zeros(3))
+    assert max(np.linalg.norm(refs[k].base_velocity_world) for k in shifting) > 1e-3
+    settled = refs[first]
     np.testing.assert_array_equal(settled.base_velocity_world, np.zeros(3))
     # At rest the base is the nominal one (no sway into a triangle) and stays there.
     np.testing.assert_allclose(settled.base_position_world[:2], crawl._nominal_xy, atol=1e-9)

@@ -120,10 +120,14 @@ class _ApproachScorer:
         # The mission's end is the robot's own decision: on what it observes, not the truth.
         self._observed_xy = observation.state.q[0:2]
         ref = info.reference
+        # The crawl is at rest only once it stands: between two of its steps its base stops
+        # too, swayed several cm into the next support triangle, and a rest judged there sent
+        # the mission back to ``final`` from wherever the sway had put it, over and over.
         self._at_rest = bool(
             ref.all_in_contact
             and not np.any(ref.base_velocity_world[:2])
             and ref.base_yaw_rate == 0.0
+            and (ref.gait != "crawl" or ref.phase == "stand")
         )
         feet = self.robot.foot_positions(truth.q)
         # A foot whose centre sinks below the tray surface over the hole has stepped into the

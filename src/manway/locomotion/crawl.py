@@ -29,7 +29,10 @@ within ``stand_tolerance_m`` of its last one has nowhere to go. Once no leg has,
 stepping and *stands*: all four feet down, the base shifted to the nominal base (if its CoM is
 ``margin_m`` inside the four feet; else as little as possible into one of their triangles) and
 held there at rest. Stepping in place would instead keep swaying the base into each triangle.
-A new re-planner hook, a restart or a non-zero command makes every leg step again.
+The phase is ``shift_stand`` while the base moves there and ``stand`` once it is at rest on it:
+only then is the crawl at rest where it will stay (between two steps its base also stops, but
+swayed into the next triangle). A stand that stays settled keeps its shift. A new re-planner
+hook, a restart or a non-zero command makes every leg step again.
 """
 
 from __future__ import annotations
@@ -477,7 +480,11 @@ class Crawl:
             self._step_start += self._shift_s + p.swing_duration_s
             if not self.standing:
                 self._step += 1
-            self._plan_step(t, cmd)
+                self._plan_step(t, cmd)
+            # A stand is re-planned only once it is no longer settled: while it is, its point
+            # (the nominal base over the same four feet) has not moved, and it stays at rest.
+            elif not self._settled(cmd):
+                self._plan_step(t, cmd)
         k = self._step
         u = t - self._step_start
         leg = CRAWL_ORDER[k % len(CRAWL_ORDER)]
@@ -488,8 +495,12 @@ class Crawl:
         accelerations = np.zeros((4, 3))
         in_contact = np.ones(4, dtype=bool)
         touchdown: dict[str, np.ndarray] = {}
+        # The first step plans a shift, so there always is one by now.
+        assert self._shift is not None
         if self.standing:
-            phase = "stand"
+            # "stand" only once the base is at rest on the stand's point: on the way there
+            # (the shift out of the last step's triangle) the base still moves.
+            phase = "stand" if t >= self._shift.t_end else "shift_stand"
         elif u < self._shift_s:
             phase = f"shift_{leg}"
         else:
@@ -504,8 +515,6 @@ class Crawl:
                 velocities[i, 2] = vz
             in_contact[i] = False
             touchdown[leg] = self._swing.end_world
-        # The first step plans a shift, so there always is one by now.
-        assert self._shift is not None
         x, v, a = self._shift.evaluate(t)
         return GaitReference.owning(
             t=t,

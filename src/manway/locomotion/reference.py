@@ -124,7 +124,8 @@ class GaitReference:
     """One tick of a gait's plan, consumed by the whole-body controller.
 
     t: time, s. gait: "trot" or "crawl". phase: the gait's phase name ("double_support",
-    "swing_FR_RL", "swing_FL_RR" for the trot; "shift_<leg>", "swing_<leg>" for the crawl).
+    "swing_FR_RL", "swing_FL_RR" for the trot; "shift_<leg>", "swing_<leg>", "shift_stand",
+    "stand" for the crawl).
     Base: desired position (3,), world, m (z = ground + H); yaw, rad (roll = pitch = 0);
     velocity (3,), world, m/s; yaw rate, rad/s; acceleration (3,), world, m/s^2; yaw
     acceleration, rad/s^2.
