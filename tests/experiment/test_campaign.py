@@ -16,6 +16,7 @@ from manway.errors import ConfigError
 from manway.experiments.approach import enforced_barrier
 from manway.experiments.campaign import draw_scenario, load_campaign, replay, run_campaign
 from manway.experiments.campaign_report import h_path_key, wilson_interval
+from manway.experiments.campaign_run import run_perturbed
 from manway.geometry import TRAY_SPACING_M
 from manway.sim.sensors import SensorConfig
 from manway.viewer import open_replay
@@ -228,6 +229,21 @@ def test_a_main_job_campaign_judges_its_runs_on_their_whole_run(tmp_path):
     # The replay spans the approach and the safe stop the mission ended in.
     span = record["approach"]["sim_duration_s"] + record["safe_stop"]["duration_s"]
     assert open_replay(out, 0).t_s[-1] == pytest.approx(span, abs=0.05)
+
+
+@pytest.mark.slow
+def test_the_approach_that_slid_a_foot_and_fell_in_a_campaign_now_reaches_the_goal(tmp_path):
+    """Scenario 2 of the main job's campaign, seed 3, its approach: a tray of friction 0.57,
+    2.2 kg of payload ahead and left of the trunk, 5 ms of sensing latency. With the QP's
+    friction cone at 0.6 the FR foot slid in the trot's turn in place and the robot fell at
+    26.5 s; at LEAST_FOOT_FRICTION (0.4) no force it asks for slides a foot."""
+    scenario = draw_scenario(load_campaign(MAIN_JOB, ["campaign.seed=3"]), 2)
+    assert scenario.factors["foot_friction"] == pytest.approx(0.571, abs=1e-3)
+    result = run_perturbed(scenario.config.approach, scenario.perturbation, tmp_path)
+    m = result.metrics
+    assert result.success, result.failure_reason
+    assert not m["fell"] and m["feet_into_manway"] == 0 and m["touchdowns_in_manway"] == 0
+    assert m["min_h_path_paper"] >= 0.0
 
 
 @pytest.mark.slow

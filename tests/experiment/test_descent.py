@@ -11,7 +11,11 @@ import pytest
 from manway.cli import main
 from manway.errors import ConfigError
 from manway.experiments import load_experiment
+from manway.experiments.campaign_run import PlantPerturbation, run_perturbed
 from manway.experiments.descent import DescentConfig, ascent_plan, descent_plan, run_descent
+from manway.geometry import TRAY_SPACING_M
+from manway.robot.description import LEAST_FOOT_FRICTION
+from manway.sim.physics import PhysicsConfig
 from manway.sim.run_log import load_replay
 from manway.transition import default_plan_path, load_plan, save_plan
 
@@ -76,6 +80,29 @@ def test_approach_gather_descend_and_climb_back(tmp_path):
         + metrics["ascent"]["simulated_s"]
     )
     assert replay.t_s[-1] == pytest.approx(simulated, abs=0.05)
+
+
+@pytest.mark.slow
+def test_on_a_tray_as_slippery_as_the_controllers_plan_for_the_main_job_succeeds(tmp_path):
+    """The feet's friction on the plant at LEAST_FOOT_FRICTION (0.4, a wet tray), the rest
+    nominal. The walking QP's friction cone and the transition plans' are that friction, so no
+    force they ask for slides a foot (planned with 0.6, a foot slid on a tray of 0.57 in a trot
+    turn, and the robot fell: docs/campaign.md)."""
+    config = load_experiment(EXPERIMENT, ["approach.output.video=false"])
+    slippery = PlantPerturbation(
+        PhysicsConfig(foot_friction=LEAST_FOOT_FRICTION), (), TRAY_SPACING_M
+    )
+    result = run_perturbed(config, slippery, tmp_path)
+    m = result.metrics
+    assert result.success, result.failure_reason
+    assert not m["fell"] and m["feet_into_manway"] == 0 and m["touchdowns_in_manway"] == 0
+    assert m["min_h_path_paper"] >= 0.0
+    assert m["recoveries"] == {"back_off": 0, "re_approach": 0}
+    for name in ("descent", "ascent"):
+        stage = m[name]
+        assert stage["success"] and stage["unplanned_collisions"] == 0, name
+        assert stage["final_base_position_error_m"] < 0.01
+        assert stage["min_clearance_to_manway_edges_m"] > 0.0
 
 
 def test_configuration_errors_are_named():

@@ -39,6 +39,7 @@ import pinocchio as pin
 from manway.control.qp import SOLVERS, QpConfig, make_backend
 from manway.errors import CommandError, ConfigError
 from manway.robot import RobotModel
+from manway.robot.description import LEAST_FOOT_FRICTION
 from manway.robot.names import ACTUATED_JOINTS, CONTACT_POINTS, FEET, LEG_JOINTS
 from manway.types import RobotState
 from manway.validation import (
@@ -80,7 +81,9 @@ class WBCConfig:
     force, :math:`w_{F,n} n n^\top + w_{F,t} (I - n n^\top)`: a heavier tangential weight keeps
     forces near the cone's axis, away from slipping.
     :math:`K_p` (1/s^2) and :math:`K_d` (1/s) of the desired acceleration, same groups.
-    mu: friction coefficient of the feet; cone_sides: faces of the friction pyramid (>= 4).
+    mu: friction coefficient of the feet, the least the QP plans for (default
+    LEAST_FOOT_FRICTION: any tray at least this grippy); cone_sides: faces of the friction
+    pyramid (>= 4).
     f_min_n, f_max_n: normal-force bounds of a stance contact, N.
     foot_normal_world, roller_normal_world: contact normals (world frame, normalised on use).
     torque_limit_scale: fraction of the motors' effort limits the QP may use, in (0, 1].
@@ -106,7 +109,7 @@ class WBCConfig:
     kd_leg: float = 20.0
     kp_arm: float = 400.0
     kd_arm: float = 40.0
-    mu: float = 0.6
+    mu: float = LEAST_FOOT_FRICTION
     cone_sides: int = 4
     f_min_n: float = 0.0
     f_max_n: float = 250.0

@@ -102,6 +102,14 @@ class JointDynamicsConfig:
         )
 
 
+#: The least foot friction coefficient the controllers plan for: a wet steel tray (the
+#: campaign's lower bound; the MJCF's feet have ContactConfig.foot_friction). The whole-body
+#: QP's friction cone and the transition plans' ``mu_plan`` both use it, so the forces they ask
+#: for hold on any tray at least this grippy: planned with 0.6, a foot slid on a tray of 0.57
+#: (docs/campaign.md).
+LEAST_FOOT_FRICTION = 0.4
+
+
 @dataclass(frozen=True)
 class ContactConfig:
     """Contact parameters of the feet and the roller.

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from manway.errors import ConfigError
-from manway.robot.description import MJCF_PATH
+from manway.robot.description import LEAST_FOOT_FRICTION, MJCF_PATH
 from manway.transition.compiled import COMPILE_FLAGS
 from manway.transition.phases import PhaseDurationsConfig
 from manway.transition.poses import PoseConfig, TransitionGeometry
@@ -70,9 +70,10 @@ class TransitionConfig:
     the poses' arms must fit under it (``poses.upper_arm_q`` = ARM_LOW_Q: see
     :func:`~manway.transition.library.transition_config`).
     dt_s: the knot spacing. mu: the foot's friction coefficient (the plant's,
-    ContactDesign.foot_friction); mu_plan: the one planned with (<= mu, a margin for the
-    tracking controller). min_foot_force_n / min_roller_force_n: the least normal force of a
-    foot / the roller in stance; the roller's is 13 % of the robot's weight, so that it is a
+    ContactConfig.foot_friction); mu_plan: the one planned with (<= mu; by default
+    LEAST_FOOT_FRICTION, the least a tray may have, so that the plan holds on any tray).
+    min_foot_force_n / min_roller_force_n: the least normal force of a foot / the roller in
+    stance; the roller's is 13 % of the robot's weight, so that it is a
     support the body leans on (planned at 2 N, it carried next to nothing while two feet were
     up, and a few per cent of model error tipped the body). support_margin_m: how far inside
     the support polygon the CoM stays. env_clearance_m / self_clearance_m: gaps between the
@@ -91,7 +92,7 @@ class TransitionConfig:
     durations: PhaseDurationsConfig = field(default_factory=PhaseDurationsConfig)
     dt_s: float = 0.1
     mu: float = 0.8
-    mu_plan: float = 0.6
+    mu_plan: float = LEAST_FOOT_FRICTION
     min_foot_force_n: float = 5.0
     min_roller_force_n: float = 20.0
     support_margin_m: float = 0.02

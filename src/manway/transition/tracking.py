@@ -74,7 +74,7 @@ class TrackingConfig:
         first pose.
     """
 
-    wbc: WBCConfig = field(default_factory=lambda: WBCConfig(mu=0.6, kp_leg=400.0, kd_leg=40.0))
+    wbc: WBCConfig = field(default_factory=lambda: WBCConfig(kp_leg=400.0, kd_leg=40.0))
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
     probe_speed_mps: float = 0.05
     max_wait_s: float = 1.0
