@@ -271,7 +271,7 @@ def test_osqp_and_proxsuite_agree_across_states(robot: RobotModel, mask: np.ndar
 # ---------------------------------------------------------------------------------- fallback
 def test_infeasible_problem_falls_back_to_gravity_compensation(robot: RobotModel) -> None:
     """Torques and normal forces too small to stop the feet from falling: no solution."""
-    wbc = WholeBodyQP(robot, WBCConfig(torque_limit_scale=1e-6, f_max_n=1e-3))
+    wbc = WholeBodyQP(robot, WBCConfig(torque_limit_scale=1e-6, f_min_n=0.0, f_max_n=1e-3))
     state = _standing(robot)
     result = wbc.solve(state, robot.standing_q, np.zeros(robot.nv), STANCE)
     assert result.status is WBCStatus.FALLBACK_GRAVITY
@@ -298,7 +298,7 @@ def test_gravity_compensation_is_close_to_the_qp_solution(robot: RobotModel) -> 
 
 
 def test_infeasible_after_a_solution_repeats_the_previous_torque(robot: RobotModel) -> None:
-    wbc = WholeBodyQP(robot, WBCConfig(torque_limit_scale=1e-6, f_max_n=1e-3))
+    wbc = WholeBodyQP(robot, WBCConfig(torque_limit_scale=1e-6, f_min_n=0.0, f_max_n=1e-3))
     state = _standing(robot)
     airborne = wbc.solve(state, robot.standing_q, np.zeros(robot.nv), np.zeros(5, dtype=bool))
     assert airborne.ok, airborne.reason

@@ -232,18 +232,24 @@ def test_a_main_job_campaign_judges_its_runs_on_their_whole_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_approach_that_slid_a_foot_and_fell_in_a_campaign_now_reaches_the_goal(tmp_path):
-    """Scenario 2 of the main job's campaign, seed 3, its approach: a tray of friction 0.57,
-    2.2 kg of payload ahead and left of the trunk, 5 ms of sensing latency. With the QP's
-    friction cone at 0.6 the FR foot slid in the trot's turn in place and the robot fell at
-    26.5 s; at LEAST_FOOT_FRICTION (0.4) no force it asks for slides a foot."""
+def test_the_main_job_that_fell_and_then_left_its_ascent_plan_in_a_campaign_now_succeeds(tmp_path):
+    """Scenario 2 of the main job's campaign, seed 3: a tray of friction 0.57, 2.2 kg of payload
+    ahead and left of the trunk, motors at 95 %, 5 ms of sensing latency. With the QP's friction
+    cone at 0.6 the FR foot slid in the trot's turn in place and the robot fell at 26.5 s; with
+    the cone at LEAST_FOOT_FRICTION (0.4) it walked on, and its ascent, planned with 5 N on the
+    rear feet, lifted one off the upper tray and left the plan 10 cm. At 15 N it succeeds."""
     scenario = draw_scenario(load_campaign(MAIN_JOB, ["campaign.seed=3"]), 2)
     assert scenario.factors["foot_friction"] == pytest.approx(0.571, abs=1e-3)
-    result = run_perturbed(scenario.config.approach, scenario.perturbation, tmp_path)
+    result = run_perturbed(scenario.config, scenario.perturbation, tmp_path)
     m = result.metrics
     assert result.success, result.failure_reason
     assert not m["fell"] and m["feet_into_manway"] == 0 and m["touchdowns_in_manway"] == 0
     assert m["min_h_path_paper"] >= 0.0
+    for name in ("descent", "ascent"):
+        stage = m[name]
+        assert stage["success"] and stage["unplanned_collisions"] == 0, name
+    # Planned at 5 N on the rear feet, the ascent strayed 10 cm; now 1.9 cm.
+    assert m["ascent"]["max_base_position_error_m"] < 0.05
 
 
 @pytest.mark.slow

@@ -193,5 +193,7 @@ def test_acting_on_contact_pushes_less_on_a_foot_in_the_air(walk, record_propert
         impulses.append(float(np.clip(r.truth["qp_force_n"][air], 0.0, None).sum()) * 1e-3)
     record_property("qp_impulse_on_fr_in_air_ns", [round(x, 3) for x in impulses])
     assert not schedule.loop.fell
-    # Measured: 0.16 against 1.36 N s on the pit, 0.60 against 0.99 N s on the pad.
+    # Measured (WBCConfig defaults): 0.25 against 1.35 N s on the pit, 0.59 against 1.07 N s on
+    # the pad. (With f_min_n = 0 and the cone at 0.4: 0.69 against 1.24 and 0.81 against 0.91,
+    # the QP unloading FR in stance after the step, and FR rising 2 cm off the ground.)
     assert impulses[0] < 0.75 * impulses[1]

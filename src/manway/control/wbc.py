@@ -84,7 +84,8 @@ class WBCConfig:
     mu: friction coefficient of the feet, the least the QP plans for (default
     LEAST_FOOT_FRICTION: any tray at least this grippy); cone_sides: faces of the friction
     pyramid (>= 4).
-    f_min_n, f_max_n: normal-force bounds of a stance contact, N.
+    f_min_n, f_max_n: normal-force bounds of a stance contact, N (f_min_n > 0: a stance foot
+    the QP may unload entirely drifts off the ground under its joint targets).
     foot_normal_world, roller_normal_world: contact normals (world frame, normalised on use).
     torque_limit_scale: fraction of the motors' effort limits the QP may use, in (0, 1].
     solver: a backend name of :data:`manway.control.qp.SOLVERS` (``daqp``, the default, chosen
@@ -111,7 +112,7 @@ class WBCConfig:
     kd_arm: float = 40.0
     mu: float = LEAST_FOOT_FRICTION
     cone_sides: int = 4
-    f_min_n: float = 0.0
+    f_min_n: float = 5.0
     f_max_n: float = 250.0
     foot_normal_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
     roller_normal_world: tuple[float, float, float] = (0.0, 0.0, 1.0)

@@ -73,17 +73,18 @@ class TransitionConfig:
     ContactConfig.foot_friction); mu_plan: the one planned with (<= mu; by default
     LEAST_FOOT_FRICTION, the least a tray may have, so that the plan holds on any tray).
     min_foot_force_n / min_roller_force_n: the least normal force of a foot / the roller in
-    stance; the roller's is 13 % of the robot's weight, so that it is a
-    support the body leans on (planned at 2 N, it carried next to nothing while two feet were
-    up, and a few per cent of model error tipped the body). support_margin_m: how far inside
-    the support polygon the CoM stays. env_clearance_m / self_clearance_m: gaps between the
-    body proxies and the trays / each other on the knots. midpoint_clearance_m: the gap to the
-    trays half-way between knots, where it only guards against a link cutting past an edge (or
-    through the plate) between two knots that each hold the full gap. roller_edge_gap_m: the
-    roller's centre stays this far past the far edge; roller_touch_gap_m: where it is set
-    down. limit_margin: the fraction of each joint range, velocity and torque limit kept in
-    reserve. spline_velocity_reserve: knot velocities are kept below limit / reserve so that
-    the 1 ms cubic spline through the knots stays within the limit.
+    stance, so that each is a support the body leans on: the roller's is 13 % of the robot's
+    weight (planned at 2 N, it carried next to nothing while two feet were up, and a few per
+    cent of model error tipped the body), a foot's 10 % (planned at 5 N, the ascent's rear feet
+    lifted off the upper tray under a payload: docs/transition.md). support_margin_m: how far
+    inside the support polygon the CoM stays. env_clearance_m / self_clearance_m: gaps between
+    the body proxies and the trays / each other on the knots. midpoint_clearance_m: the gap to
+    the trays half-way between knots, where it only guards against a link cutting past an edge
+    (or through the plate) between two knots that each hold the full gap. roller_edge_gap_m: the
+    roller's centre stays this far past the far edge; roller_touch_gap_m: where it is set down.
+    limit_margin: the fraction of each joint range, velocity and torque limit kept in reserve.
+    spline_velocity_reserve: knot velocities are kept below limit / reserve so that the 1 ms
+    cubic spline through the knots stays within the limit.
     """
 
     column: ColumnConfig = field(default_factory=ColumnConfig)
@@ -93,7 +94,7 @@ class TransitionConfig:
     dt_s: float = 0.1
     mu: float = 0.8
     mu_plan: float = LEAST_FOOT_FRICTION
-    min_foot_force_n: float = 5.0
+    min_foot_force_n: float = 15.0
     min_roller_force_n: float = 20.0
     support_margin_m: float = 0.02
     env_clearance_m: float = 0.02
