@@ -93,8 +93,10 @@ def test_without_replanning_the_feet_land_over_the_hole():
 
 def test_without_the_filter_the_base_enters_h_path_or_the_robot_falls_in():
     """Unfiltered, the reduced model's path crosses h_path; the robot follows it until its base
-    enters h_path or, first, a foot goes into the manway and it falls."""
-    result = _run(["governor.filter=false", "mission.timeout_s=12.0"])
+    enters h_path or, first, a foot goes into the manway and it falls. (When depends on how long
+    the re-planner holds the front feet at the manway's edge: measured 10.6 s, then 18.9 s once
+    the QP kept a least force on every stance foot.)"""
+    result = _run(["governor.filter=false", "mission.timeout_s=30.0"])
     m = result.metrics
     assert m["min_h_path_reference"] < 0.0
     assert m["min_h_path_paper"] < 0.0 or (m["fell"] and m["feet_into_manway"] > 0)
