@@ -110,3 +110,39 @@ def test_bad_files(tmp_path):
     binary.write_bytes(b"\xff\xfe\x00")
     with pytest.raises(ConfigError, match="UTF-8"):
         read_toml(binary)
+
+
+@dataclass(frozen=True)
+class _Many:
+    inners: tuple[_Inner, ...] = (_Inner(), _Inner(yaw=1.0))
+
+
+def test_arrays_of_tables_load_round_trip_and_take_indexed_overrides():
+    data = {"inners": [{"center": [0.1, 0.2]}, {"yaw": 2.0}]}
+    cfg = from_dict(_Many, data)
+    assert cfg.inners == (_Inner(center=(0.1, 0.2)), _Inner(yaw=2.0))
+    assert to_dict(cfg) == {
+        "inners": [{"center": [0.1, 0.2], "yaw": 0.0}, to_dict(_Inner(yaw=2.0))]
+    }
+    assert from_dict(_Many, to_dict(cfg)) == cfg
+    moved = apply_overrides(data, ["inners[1].center=[0.3,0.4]", "inners[-2].yaw=3"])
+    assert from_dict(_Many, moved).inners == (
+        _Inner(center=(0.1, 0.2), yaw=3.0),
+        _Inner(center=(0.3, 0.4), yaw=2.0),
+    )
+    # The override copied the tables it changed: the original is as it was.
+    assert data["inners"][1] == {"yaw": 2.0}
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("inners[2].yaw=1", r"inners has no entry \[2\]"),
+        ("count[0].yaw=1", r"count has no entry \[0\]"),
+        ("inners[x].yaw=1", r"must look like name\[index\]"),
+        ("inners[0]=1", r"set a key of inners\[0\]"),
+    ],
+)
+def test_bad_indexed_overrides_name_the_key(text, message):
+    with pytest.raises(ConfigError, match=message):
+        apply_overrides({"inners": [{}, {}], "count": 3}, [text])

@@ -46,22 +46,46 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 def apply_overrides(data: dict, overrides: list[str]) -> dict:
     """A copy of ``data`` with each ``key=value`` override set (keys must exist in the schema,
-    which :func:`from_dict` checks)."""
+    which :func:`from_dict` checks). A part ``name[i]`` of a key is entry i of the array of
+    tables ``name`` (``--set trays[1].manway.center_m=[0.5,-0.6]``), which must exist."""
     out = _deep_copy(data)
     for text in overrides:
         path, value = parse_override(text)
+        key = ".".join(path)
         node = out
         for part in path[:-1]:
-            child = node.setdefault(part, {})
+            name, index = _indexed(part, key)
+            child = node.setdefault(name, {})
+            if index is not None:
+                if not isinstance(child, list) or not -len(child) <= index < len(child):
+                    raise ConfigError(f"override {key}: {name} has no entry [{index}]")
+                child = child[index]
             if not isinstance(child, dict):
-                raise ConfigError(f"override {'.'.join(path)}: {part} is not a table")
+                raise ConfigError(f"override {key}: {part} is not a table")
             node = child
-        node[path[-1]] = value
+        name, index = _indexed(path[-1], key)
+        if index is not None:
+            raise ConfigError(f"override {key}: set a key of {path[-1]}, or the whole {name}")
+        node[name] = value
     return out
 
 
-def _deep_copy(data: dict) -> dict:
-    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in data.items()}
+def _indexed(part: str, key: str) -> tuple[str, int | None]:
+    """``"name[3]"`` -> ("name", 3); ``"name"`` -> ("name", None)."""
+    name, bracket, rest = part.partition("[")
+    if not bracket:
+        return part, None
+    if not rest.endswith("]") or not rest[:-1].lstrip("-").isdigit():
+        raise ConfigError(f"override {key}: {part!r} must look like name[index]")
+    return name, int(rest[:-1])
+
+
+def _deep_copy(data: Any) -> Any:
+    if isinstance(data, dict):
+        return {k: _deep_copy(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_deep_copy(v) for v in data]
+    return data
 
 
 def read_toml(path: Path | str) -> dict:
@@ -149,13 +173,14 @@ def _convert(hint: Any, value: Any, key: str) -> Any:
 
 
 def to_dict(config: Any) -> dict:
-    """A dataclass tree as a plain dict (tuples as lists), e.g. to record it with results."""
-    out = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if dataclasses.is_dataclass(value):
-            value = to_dict(value)
-        elif isinstance(value, tuple):
-            value = list(value)
-        out[f.name] = value
-    return out
+    """A dataclass tree as a plain dict (tuples as lists, a tuple of dataclasses as a list of
+    dicts), e.g. to record it with results."""
+    return {f.name: _plain(getattr(config, f.name)) for f in dataclasses.fields(config)}
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return to_dict(value)
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
