@@ -137,7 +137,10 @@ def test_the_mission_stops_when_its_estimate_exceeds_the_error_budget(robot):
     config = load_experiment(EXPERIMENTS / "approach.toml")
     mission = ApproachMission(config)
     budget = config.safety.estimate_margin_m / config.safety.estimate_sigmas
-    state = RobotState(q=robot.standing_q.copy(), v=np.zeros(robot.nv), t=0.0)
+    # Beside the manway, 5 cm outside h_path: the budget decides.
+    q = robot.standing_q.copy()
+    q[0:2] = config.manway.manway().to_world(np.array([-config.safety.path_axes_m[0] - 0.05, 0]))
+    state = RobotState(q=q, v=np.zeros(robot.nv), t=0.0)
     mission(Observation(state, np.ones(5, dtype=bool), position_std_m=0.5 * budget), "trot")
     assert not mission.unfit
     mission(Observation(state, np.ones(5, dtype=bool), position_std_m=1.1 * budget), "trot")
@@ -145,6 +148,41 @@ def test_the_mission_stops_when_its_estimate_exceeds_the_error_budget(robot):
     # The filter's ellipse is h_path grown by the filter margin and the error budget.
     a = config.safety.path_axes_m[0] + config.safety.filter_margin_m[0]
     assert mission.enforced.a == pytest.approx(a + config.safety.estimate_margin_m)
+
+
+def test_far_from_the_manway_an_estimate_beyond_its_budget_walks_on(robot):
+    # 3 sigma = 2 budgets: the robot may walk on where h_path is further than that and the
+    # way it needs to stop, and must stop where it is nearer.
+    config = load_experiment(EXPERIMENTS / "approach.toml")
+    safety = config.safety
+    spread = 2.0 * safety.estimate_margin_m
+    need = spread + safety.estimate_stop_distance_m
+    manway = config.manway.manway()
+    shorter = int(np.argmin(safety.path_axes_m))
+    for beyond, unfit in ((need + 0.01, False), (need - 0.01, True)):
+        mission = ApproachMission(config)
+        # Along the ellipse's shorter axis the clearance bound is the exact distance.
+        local = np.zeros(2)
+        local[shorter] = safety.path_axes_m[shorter] + beyond
+        q = robot.standing_q.copy()
+        q[0:2] = manway.to_world(local)
+        state = RobotState(q=q, v=np.zeros(robot.nv), t=0.0)
+        std = spread / safety.estimate_sigmas
+        mission(Observation(state, np.ones(5, dtype=bool), position_std_m=std), "trot")
+        assert bool(mission.unfit) == unfit, (beyond, mission.unfit)
+
+
+def test_the_clearance_bound_never_exceeds_the_distance_to_h_path():
+    config = load_experiment(EXPERIMENTS / "approach.toml")
+    mission = ApproachMission(config)
+    boundary = mission.h_path.boundary(2000)
+    rng = np.random.default_rng(4)
+    centre = np.asarray(config.manway.center_m)
+    for p in centre + rng.uniform(-2.0, 2.0, size=(200, 2)):
+        if mission.h_path.h(p) < 0.0:
+            continue
+        distance = float(np.min(np.linalg.norm(boundary - p, axis=1)))
+        assert mission._path_clearance_m(p) <= distance + 1e-3
 
 
 def test_a_run_scores_its_estimate_against_the_truth(robot):

@@ -78,7 +78,9 @@ class SafetyConfig:
     h_gait, m, a along the manway's x. filter_margin_m: added to h_path's (a, b) in the filter,
     m. estimate_margin_m: added to both as well, m: the budget for the position estimate's
     error, which the mission checks every tick (3 sigma of the estimate must stay within it,
-    or the run stops: docs/estimation.md, "The margin rule"). The filter itself (on/off,
+    or the run stops: docs/estimation.md, "The margin rule"), unless the estimated base is
+    further from h_path than 3 sigma and estimate_stop_distance_m (m, the way the robot needs
+    to come to rest) together: there the budget does not matter. The filter itself (on/off,
     poles, input bound, tie-break) is ``governor``'s; the re-planner's push and keep-out are
     ``replanner``'s."""
 
@@ -100,9 +102,11 @@ class SafetyConfig:
     filter_margin_m: tuple[float, float] = (0.25, 0.14)
     estimate_margin_m: float = 0.05
     estimate_sigmas: float = 3.0
+    estimate_stop_distance_m: float = 0.2
 
     def __post_init__(self) -> None:
         nonnegative("safety.estimate_margin_m", self.estimate_margin_m)
+        nonnegative("safety.estimate_stop_distance_m", self.estimate_stop_distance_m)
         positive("safety.estimate_sigmas", self.estimate_sigmas)
         for i, axis in enumerate("ab"):
             positive(f"safety.path_axes_m[{i}] ({axis})", self.path_axes_m[i])
@@ -359,6 +363,13 @@ class ApproachMission:
         #: Why it stopped because its estimate was unfit to walk by the manway ("": it was fit).
         self.unfit = ""
 
+    def _path_clearance_m(self, p: np.ndarray) -> float:
+        """A lower bound of the distance from ``p`` (outside it) to h_path's ellipse, m: a
+        point on the ellipse scaled by s about its centre is at least (s - 1) times the
+        shorter semi-axis from it (the ellipse contains the disc of that radius)."""
+        scale = math.sqrt(max(float(self.h_path.h(p)) + 1.0, 0.0))
+        return (scale - 1.0) * min(self.config.safety.path_axes_m)
+
     def _set_phase(self, t: float, phase: str) -> None:
         self.phase = phase
         self.phase_log.append((t, phase))
@@ -367,15 +378,21 @@ class ApproachMission:
         """The gait command for this tick (and the phase transitions it implies)."""
         state = observation.state
         m, t = self.config.mission, state.t
-        spread = self.config.safety.estimate_sigmas * observation.position_std_m
-        if spread > self.config.safety.estimate_margin_m and not self.unfit:
-            # The filter's guarantee holds for the true base only while the estimate's error
-            # stays within the budget its ellipse was grown by: stop rather than walk on.
-            self.unfit = (
-                f"the position estimate's {self.config.safety.estimate_sigmas:g} sigma "
-                f"({spread:.3f} m) exceeds safety.estimate_margin_m at t={t:.3f} s"
-            )
         p = state.q[0:2]
+        safety = self.config.safety
+        spread = safety.estimate_sigmas * observation.position_std_m
+        if spread > safety.estimate_margin_m and not self.unfit:
+            # The filter's guarantee holds for the true base only while the estimate's error
+            # stays within the budget its ellipse was grown by, or while the base is so far
+            # from h_path that the larger error cannot reach it before the robot could stop:
+            # else stop rather than walk on.
+            clearance = self._path_clearance_m(p)
+            if clearance < spread + safety.estimate_stop_distance_m:
+                self.unfit = (
+                    f"the position estimate's {safety.estimate_sigmas:g} sigma "
+                    f"({spread:.3f} m) exceeds safety.estimate_margin_m at t={t:.3f} s, "
+                    f"{clearance:.3f} m from h_path"
+                )
         yaw = yaw_of(state.q)
         yaw_d = self.heading_rad
         limit, lateral = self.config.gait.speed_limits_mps(gait)
