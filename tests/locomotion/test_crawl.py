@@ -216,6 +216,25 @@ def test_a_new_replan_hook_or_a_command_makes_the_standing_crawl_step_again():
     assert any(r.swing_feet for r in moving)
 
 
+def test_a_standing_crawl_told_to_stand_over_another_base_steps_there_and_stands_on_it():
+    loco, refs = _walk_then_stop()
+    crawl = loco.gaits["crawl"]
+    settled = refs[-1]
+    assert settled.phase == "stand"
+    target = settled.base_position_world[:2] + [0.03, -0.02]
+    # The same heading a full turn away: the crawl turns the short way (not at all).
+    crawl.stand_over(target, settled.base_yaw + 2.0 * np.pi)
+    t, feet = settled.t, settled.foot_position_world.copy()
+    after = _continue(loco, t, feet, Command(height=STANDING_HEIGHT), 6.0)
+    # Its feet follow the new nominal base, then it stands at rest on exactly that base.
+    assert {foot for r in after for foot in r.swing_feet} == set(FEET)
+    assert after[-1].phase == "stand"
+    np.testing.assert_allclose(after[-1].base_position_world[:2], target, atol=1e-9)
+    np.testing.assert_array_equal(after[-1].base_velocity_world, np.zeros(3))
+    assert max(abs(r.base_yaw - settled.base_yaw) for r in after) < 1e-9
+    assert support_margin(_com_xy(after[-1]), after[-1].foot_position_world[[0, 1, 3, 2], :2]) > 0
+
+
 def test_misuse_raises():
     with pytest.raises(ConfigError, match="shift_duration_s"):
         CrawlConfig(shift_duration_s=0.0)
@@ -224,6 +243,8 @@ def test_misuse_raises():
     with pytest.raises(ConfigError, match="com_offset_body_m"):
         CrawlConfig(com_offset_body_m=(0.0, float("nan")))
     crawl = Crawl()
+    with pytest.raises(CommandError, match="start it before stand_over"):
+        crawl.stand_over(np.zeros(2), 0.0)
     with pytest.raises(CommandError, match="before Crawl.start"):
         crawl.step(0.0, Command(0.27), standing_state(), standing_feet())
     start = GaitReference.standing(0.0, "crawl", np.array([0, 0, 0.27]), 0.0, standing_feet())

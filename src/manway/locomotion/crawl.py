@@ -70,6 +70,7 @@ from manway.locomotion.touchdown import (
     search_down,
 )
 from manway.polygon import convex_hull_ccw, ray_exit, support_margin
+from manway.robot.conventions import wrap_angle
 from manway.robot.description import ARM_POSE_COM_SHIFT_BODY_M
 from manway.robot.names import FEET
 from manway.types import RobotState
@@ -338,6 +339,18 @@ class Crawl:
     def replan(self, replan: ReplanFn | None) -> None:
         self._replan = replan
         self._last_planned.clear()
+
+    def stand_over(self, xy_world_m: np.ndarray, yaw_rad: float) -> None:
+        """Make (x, y, yaw) the nominal base from now on: where a zero command makes the crawl
+        step about and stand (its CoM ``margin_m`` inside the four feet). For a caller that
+        knows where the base must end: the gather puts it on the transition plan's first base,
+        where the plan's first footholds are, rather than where the walk before it stopped."""
+        if not self._started:
+            raise CommandError("the crawl is not running: start it before stand_over")
+        self._nominal_xy = np.array(xy_world_m[:2], dtype=float)
+        # The nominal heading is continuous (the base's yaw reference is): the nearest turn to
+        # the new one, not a wrapped angle a full turn away.
+        self._nominal_yaw += wrap_angle(float(yaw_rad) - self._nominal_yaw)
 
     def start(self, previous: GaitReference) -> None:
         """Take over the base state and the (all in contact) feet of ``previous`` at its time."""
