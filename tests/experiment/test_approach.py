@@ -227,3 +227,32 @@ def test_the_mission_stops_when_the_filter_cannot_guarantee_safety():
 
     stop = _ApproachScorer(mission, robot, None).after_step(0, _Plant())
     assert stop is not None and stop.failed and "cannot guarantee safety" in stop.reason
+
+
+def test_at_its_goal_the_robot_stands_on_the_crawl_wherever_the_goal_is():
+    """A goal far from the manway, where h_gait picks the trot: once the mission is done the
+    crawl is held (h_gait = -1), so the robot comes to rest on four feet rather than trot in
+    place, and it stays held if the mission walks back onto the goal."""
+    from manway.experiments.approach import ApproachMission, ApproachResume
+    from manway.robot import RobotModel
+    from manway.types import Observation, RobotState
+
+    far = ["mission.goal_m=[-1.0, 0.0]", "mission.intermediate_m=[-1.0, 0.0]"]
+    config = load_experiment(EXPERIMENT, far)
+    goal = config.manway.manway().to_world(np.array([-1.0, 0.0]))
+    # Resumed at the goal, facing its heading (pi in the manway's frame): turn, final, done.
+    resume = ApproachResume(0.0, (float(goal[0]), float(goal[1])), np.pi, "turn")
+    mission = ApproachMission(config, resume=resume)
+    assert mission.gait_h(goal) > 0.0
+    robot = RobotModel()
+    q = robot.standing_q.copy()
+    q[0:2] = goal
+    q[3:7] = (0.0, 0.0, 1.0, 0.0)
+    observe = Observation(RobotState(q=q, v=np.zeros(robot.nv), t=0.0), np.ones(5, dtype=bool))
+    mission(observe, "trot")
+    assert mission.phase == "done"
+    assert mission.gait_h(goal) == -1.0
+    np.testing.assert_array_equal(mission.gait_h(np.zeros((3, 2))), -np.ones(3))
+    # Standing off the goal: back to final, the crawl still held.
+    assert not mission.finished(10.0, goal + 0.05, at_rest=True)
+    assert mission.phase == "final" and mission.gait_h(goal) == -1.0

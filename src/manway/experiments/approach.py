@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -338,11 +337,10 @@ class ApproachMission:
         self.goal_yaw_world = wrap_angle(manway.yaw + m.goal_yaw_rad)
         #: The heading the approach phase holds, rad.
         self.heading_rad = config.start.yaw_rad if resume is None else resume.yaw_rad
-        #: h_gait as the gaits see it: the ellipse's, or -1 (the crawl) for a resume that
-        #: holds it.
-        self.gait_h: float | Callable[[np.ndarray], float | np.ndarray] = (
-            -1.0 if resume is not None and resume.crawl else self.h_gait.h
-        )
+        #: The crawl is held (h_gait = -1) from the start for a resume that asks for it, and
+        #: for everyone once the mission is ``done``: at its goal the robot stands on the
+        #: crawl, wherever the goal is (a trot only steps in place).
+        self._hold_crawl = resume is not None and resume.crawl
         self.phase = "approach" if resume is None else resume.phase
         self.p_ref = np.asarray(start, dtype=float).copy()
         #: The velocity the base is commanded to move at (world, m/s): the reduced model's.
@@ -362,6 +360,12 @@ class ApproachMission:
         self.unsafe = ""
         #: Why it stopped because its estimate was unfit to walk by the manway ("": it was fit).
         self.unfit = ""
+
+    def gait_h(self, p: np.ndarray) -> float | np.ndarray:
+        """h_gait as the gaits see it: the ellipse's, or -1 (the crawl) while it is held."""
+        if self._hold_crawl:
+            return np.full(np.shape(p)[:-1], -1.0)
+        return self.h_gait.h(p)
 
     def _path_clearance_m(self, p: np.ndarray) -> float:
         """A lower bound of the distance from ``p`` (outside it) to h_path's ellipse, m: a
@@ -434,9 +438,11 @@ class ApproachMission:
             if np.linalg.norm(self._final_ref - self.goal_world) < _ARRIVED * m.goal_tolerance_m:
                 self._set_phase(t, "done")
                 self._done_since = t
+                self._hold_crawl = True
         if self.phase == "done":
-            # A zero command: the crawl settles its feet and stands, the trot steps in place;
-            # both hold the base reference where it is (it is a position, it does not drift).
+            # A zero command with the crawl held: the crawl settles its feet and stands (a
+            # trot there switches to it first); it holds the base reference where it is (a
+            # position, it does not drift).
             self.velocity_world = np.zeros(2)
         if self.phase != "approach":
             v_cmd = self.velocity_world
