@@ -178,7 +178,26 @@ def test_the_start_pose_clears_the_tray_above_in_mujoco(below_top):
     assert clearance.clearance_m(d) > below_top.config.env_clearance_m
 
 
-# --- the plans below the top, solved once and cached (tracking in MuJoCo: slow) ---------------
+# --- the plans below the top, shipped under their key (tracking in MuJoCo: slow) --------------
+
+
+@pytest.mark.parametrize("direction", ["down", "up"])
+def test_the_plans_below_the_top_at_the_default_spacing_are_shipped(
+    direction, tmp_path, monkeypatch
+):
+    """A fresh install finds them in the package, not by a solve; a problem that changes
+    without them being solved again fails here (their key is the problem's)."""
+    import manway.transition.library as library
+
+    def no_solve(*args, **kwargs):
+        raise AssertionError("the shipped plan below the top was missed and solved")
+
+    monkeypatch.setattr(library, "plan_transition", no_solve)
+    plan = library.plan_for_spacing(direction, SPACING_M, cache_dir=tmp_path, tray_above=True)
+    assert plan.metadata["geometry"]["tray_above"]
+    assert not any(tmp_path.iterdir())
+    key = library.plan_key(direction, transition_config(SPACING_M, tray_above=True))
+    assert (library.shipped_plans_dir() / f"transition_{direction}_{key[:20]}.npz").is_file()
 
 
 @pytest.fixture(scope="module", params=["down", "up"])

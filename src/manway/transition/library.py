@@ -1,5 +1,6 @@
 """Transition plans for tray spacings other than the shipped one, and for trays below the
-column's top, solved once and cached on disk.
+column's top, solved once and cached on disk; those of the column mission's default are
+shipped in the package under their key.
 
 A plan is keyed by the SHA-256 of the robot's MJCF and of the whole problem it solves (its
 formulation, the direction and every field of its :class:`TransitionConfig`), so a changed
@@ -15,6 +16,7 @@ import json
 import os
 import shutil
 import tempfile
+from importlib import resources
 from pathlib import Path
 
 from manway.geometry import TRAY_SPACING_M, Manway
@@ -34,7 +36,13 @@ from manway.transition.solve import ProgressFn, plan_transition
 from manway.validation import boolean, choice, positive
 from manway.world import ColumnConfig, TrayConfig
 
-__all__ = ["default_cache_dir", "plan_for_spacing", "plan_key", "transition_config"]
+__all__ = [
+    "default_cache_dir",
+    "plan_for_spacing",
+    "plan_key",
+    "shipped_plans_dir",
+    "transition_config",
+]
 
 #: A spacing within this of the shipped one is the shipped one (its plan is the package's), m.
 _SAME_SPACING_M = 1e-9
@@ -44,6 +52,13 @@ def default_cache_dir() -> Path:
     """``$MANWAY_PLAN_CACHE``, else ``~/.cache/manway/plans``."""
     env = os.environ.get("MANWAY_PLAN_CACHE")
     return Path(env) if env else Path.home() / ".cache" / "manway" / "plans"
+
+
+def shipped_plans_dir() -> Path:
+    """The package's plans (``manway/data``): the shipped spacing's at the column's top, and,
+    under their keys, those below the top, so that a fresh install need not solve the column
+    mission's; a changed model or problem misses them and solves its own."""
+    return Path(str(resources.files("manway") / "data"))
 
 
 def plan_key(direction: str, config: TransitionConfig) -> str:
@@ -91,8 +106,9 @@ def plan_for_spacing(
 ) -> TransitionPlan:
     """The ``direction`` plan of :func:`transition_config` (trays ``spacing_m`` apart, m; with
     ``tray_above``, below the column's top): the shipped plan at the shipped spacing and the
-    column's top; else the cached plan of this model and problem, solved and cached first if
-    there is none (``plan_transition``, 1.5-2 min).
+    column's top, or one shipped under this model's and problem's key
+    (:func:`shipped_plans_dir`); else the cached plan of that key, solved and cached first if
+    there is none (``plan_transition``, 1-2 min).
 
     Raises:
         ConfigError: a direction other than down/up, or a spacing that is not > 0.
@@ -102,8 +118,12 @@ def plan_for_spacing(
     config = transition_config(spacing_m, tray_above)
     if not tray_above and abs(spacing_m - TRAY_SPACING_M) <= _SAME_SPACING_M:
         return load_default_plan(direction)
+    name = f"transition_{direction}_{plan_key(direction, config)[:20]}"
+    shipped = shipped_plans_dir() / name
+    if shipped.with_suffix(".json").is_file():
+        return load_plan(shipped, config.mjcf_path)
     cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
-    stem = cache_dir / f"transition_{direction}_{plan_key(direction, config)[:20]}"
+    stem = cache_dir / name
     if stem.with_suffix(".json").is_file():
         try:
             return load_plan(stem, config.mjcf_path)
