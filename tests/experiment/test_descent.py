@@ -36,7 +36,8 @@ def test_approach_gather_descend_and_climb_back(tmp_path):
     assert approach["min_h_path_paper"] >= 0.0
     assert gather["success"] and not gather["fell"]
     assert max(gather["foot_error_m"].values()) <= 0.03
-    assert gather["base_offset_from_plan_start_m"] <= 0.05
+    # It stands on the plan's first base (0.2 cm measured), not where the walk stopped.
+    assert gather["base_offset_from_plan_start_m"] <= 0.01
     for name in ("descent", "ascent"):
         stage = metrics[name]
         assert stage["success"] and stage["unplanned_collisions"] == 0, name

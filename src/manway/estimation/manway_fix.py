@@ -74,10 +74,15 @@ class ManwayFix:
     def __init__(
         self, manway: Manway, tray_z_m: float, config: ManwayFixConfig = ManwayFixConfig()
     ) -> None:
-        self.manway = manway
         self.config = config
-        self.center_world_m = np.array([*manway.center, finite("manway_fix.tray_z_m", tray_z_m)])
+        self.retarget(manway, tray_z_m)
         self.reset()
+
+    def retarget(self, manway: Manway, tray_z_m: float) -> None:
+        """Match ``manway`` (on the tray at ``tray_z_m``) from now on; the noise and the clock
+        go on."""
+        self.manway = manway
+        self.center_world_m = np.array([*manway.center, finite("manway_fix.tray_z_m", tray_z_m)])
 
     def reset(self) -> None:
         """Restart the noise generator and the fix clock."""

@@ -312,7 +312,12 @@ class _GatherEnd:
         self, tick: int, observation: Observation, info: Any, plant: MuJoCoPlant
     ) -> None:
         ref = info.reference
-        self._at_rest = bool(ref.all_in_contact and not np.any(ref.base_velocity_world[:2]))
+        # At rest on the stand's point: the first tick of the shift there (``shift_stand``)
+        # is also at rest, at the end of the last swing, with the base still swayed 2-5 cm
+        # into that step's triangle.
+        self._at_rest = bool(
+            ref.all_in_contact and not np.any(ref.base_velocity_world[:2]) and ref.phase == "stand"
+        )
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
         if self.complete():
@@ -332,7 +337,10 @@ class _StandEnd:
     ) -> None:
         ref = info.reference
         self._at_rest = bool(
-            ref.gait == "crawl" and ref.all_in_contact and not np.any(ref.base_velocity_world[:2])
+            ref.gait == "crawl"
+            and ref.phase == "stand"
+            and ref.all_in_contact
+            and not np.any(ref.base_velocity_world[:2])
         )
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
@@ -416,6 +424,11 @@ def _gather(
     controller.locomotion.set_replan(_GatherFootholds(targets[:, :2]))
     crawl = controller.locomotion.gaits["crawl"]
     assert isinstance(crawl, Crawl)
+    if controller.locomotion.gait == "crawl":
+        # Every walk ends standing on the crawl: it now steps about, and stands on, the plan's
+        # first base, not where the walk stopped (its goal, 2 cm off, and the lead the steps
+        # drag the nominal base by: the gather ended 3-5 cm off the plan's start).
+        crawl.stand_over(plan.q[0, :2], yaw_of(plan.q[0]))
     command = gather_command(plan, robot, crawl)
     # h_gait held negative: the crawl runs.
     policy = WalkingPolicy(controller, ConstantCommand(command), h_gait=-1.0)
@@ -609,21 +622,23 @@ class _MainJob:
             return None
         return ApproachResume(t, (float(p[0]), float(p[1])), yaw, "turn", crawl)
 
-    def approach(self, budget_s: float) -> Outcome:
+    def approach(self, budget_s: float, stage: str = "approach") -> Outcome:
+        """Walk to the goal (as ``stage``): from the start, or, once a stage has run, from
+        where the robot observes itself."""
         resume = None
-        if self.walking is not None:
+        if self.watch is not None:
             resume = self._resume(crawl=False)
             if resume is None:
-                self.stage = "approach"
+                self.stage = stage
                 return self._stop(
                     FAILED,
                     "no_safe_reapproach",
                     "the straight line from where the robot stands to the goal crosses the "
                     "manway, inside the filter's ellipse",
                 )
-        run = self._walk("approach", self.config.approach, budget_s, resume)
-        self.stages["approach"] = run
-        self._keep("approach", run.metrics)
+        run = self._walk(stage, self.config.approach, budget_s, resume)
+        self.stages[stage] = run
+        self._keep(stage, run.metrics)
         fault = self._fault_or_verdict(run.metrics)
         if fault is not None:
             return fault
@@ -708,10 +723,10 @@ class _MainJob:
             self.sensing,
             self.estimation,
             self.log,
+            self._watch(),
         )
         self.stages[stage] = run
         self._keep(stage, run.metrics)
-        self.watch = None
         longest = int(run.metrics.get("qp_failures_max_consecutive", 0))
         if longest >= self.config.mission.max_qp_failures:
             return self._stop(

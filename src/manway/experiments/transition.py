@@ -47,7 +47,7 @@ from manway.experiments.specs import ManwayConfig, OutputConfig
 from manway.robot import CONTACT_POINTS, RobotModel
 from manway.robot.conventions import base_rotation, roll_pitch
 from manway.sim.ground_truth import SceneTruth, unplanned_contacts
-from manway.sim.loop import LoopResult, Stop, simulate
+from manway.sim.loop import LoopHook, LoopResult, Stop, simulate
 from manway.sim.plant import MuJoCoPlant, PlantConfig
 from manway.sim.render import Recorder
 from manway.sim.run_log import RunLog
@@ -356,12 +356,13 @@ def track(
     sensing: Sensing | None = None,
     estimation: EstimationScorer | None = None,
     run_log: RunLog | None = None,
+    hooks: tuple[LoopHook, ...] = (),
 ) -> TransitionRun:
     """Track ``plan`` from the plant's current state, then hold its end for ``hold_s``; the
     result carries the log and :func:`transition_metrics`. ``sensing`` (default:
     ``config.sensing``'s, started at the plant's pose) is what the robot observes and
     ``estimation`` scores it; a longer mission hands both on from stage to stage, and its
-    ``run_log`` (the replay) too."""
+    ``run_log`` (the replay) too, and may watch the loop with more ``hooks``."""
     from tqdm import tqdm
 
     robot = RobotModel()
@@ -387,7 +388,7 @@ def track(
             tracker,
             sensing,
             ticks,
-            hooks=(scorer, estimation, *((run_log,) if run_log else ())),
+            hooks=(scorer, estimation, *((run_log,) if run_log else ()), *hooks),
             recorder=recorder,
         )
     finally:

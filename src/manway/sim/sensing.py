@@ -78,13 +78,17 @@ class Sensing(Protocol):
     """Turns the plant's outputs into an :class:`Observation`; :meth:`set_plan` hands it the
     policy's planned contact set, (5,) bool CONTACT_POINTS order (None: no schedule), each
     tick, for the contact detector's prior. ``compute_s``: the wall time the last observation
-    cost the robot (its estimator and detector, s), apart from the sensors' simulation."""
+    cost the robot (its estimator and detector, s), apart from the sensors' simulation.
+    :meth:`set_map` names the manway the robot now navigates by (a mission that moves from
+    tray to tray changes it)."""
 
     compute_s: float
 
     def observe(self, plant: MuJoCoPlant) -> Observation: ...
 
     def set_plan(self, planned: np.ndarray | None) -> None: ...
+
+    def set_map(self, manway: Manway, tray_z_m: float) -> None: ...
 
 
 def make_sensing(
@@ -144,6 +148,9 @@ class IdealSensing:
     def set_plan(self, planned: np.ndarray | None) -> None:
         """The exact contacts need no prior."""
 
+    def set_map(self, manway: Manway, tray_z_m: float) -> None:
+        """The exact state needs no map."""
+
     def _touching(self, plant: MuJoCoPlant) -> np.ndarray:
         out = bodies_touching_world(plant, self._bodies)
         m, d = plant.model, plant.data
@@ -196,6 +203,14 @@ class EstimatedSensing:
     def set_plan(self, planned: np.ndarray | None) -> None:
         """The schedule's planned contacts (5,) bool, or None when there is no schedule."""
         self._planned = None if planned is None else np.asarray(planned, dtype=bool)
+
+    def set_map(self, manway: Manway, tray_z_m: float) -> None:
+        """From now on the fix matches ``manway``, on the tray whose surface is at
+        ``tray_z_m`` (the mission's map says which manway the robot walks by); its noise
+        stream and clock go on. Without a fix, nothing changes."""
+        self.tray_z_m = tray_z_m
+        if self.fix is not None:
+            self.fix.retarget(manway, tray_z_m)
 
     def observe(self, plant: MuJoCoPlant) -> Observation:
         # The sensors and the fix are the simulation's; what follows them is the robot's work.
