@@ -130,3 +130,38 @@ def test_bad_beta_and_circle_raise():
         CircleBarrier([0, 0], 0.0)
     with pytest.raises(GeometryError, match=r"circle\.center"):
         CircleBarrier([0, math.inf], 1.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(ellipses, st.floats(0.0, 0.95), angles, angles)
+def test_a_ray_from_inside_leaves_the_ellipse_on_its_boundary(barrier, depth, at, heading):
+    # A point inside: the centre moved toward a boundary point by `depth` of the way.
+    ct, st_ = math.cos(at), math.sin(at)
+    local = np.array([barrier.a * ct, barrier.b * st_]) * depth
+    rot = np.array(
+        [
+            [math.cos(barrier.theta), -math.sin(barrier.theta)],
+            [math.sin(barrier.theta), math.cos(barrier.theta)],
+        ]
+    )
+    p = barrier.center + rot @ local
+    u = np.array([math.cos(heading), math.sin(heading)])
+    s = barrier.exit_distance(p, 3.0 * u)
+    assert s > 0.0
+    assert barrier.h(p + s * u) == pytest.approx(0.0, abs=1e-9)
+    # Just short of it the ray is still inside, just past it outside.
+    assert barrier.h(p + 0.99 * s * u) < 0.0 < barrier.h(p + 1.01 * s * u)
+
+
+def test_exit_distance_of_a_circle_and_of_a_missed_ellipse():
+    circle = EllipseBarrier(np.array([1.0, 2.0]), 0.5, 0.5)
+    assert circle.exit_distance(np.array([1.0, 2.0]), np.array([0.0, -2.0])) == pytest.approx(0.5)
+    # From the centre along the major axis of a turned ellipse: the semi-axis.
+    turned = EllipseBarrier(np.zeros(2), 0.6, 0.3, math.pi / 2)
+    assert turned.exit_distance(np.zeros(2), np.array([0.0, 1.0])) == pytest.approx(0.6)
+    # A ray outside that passes the ellipse by has no exit.
+    assert circle.exit_distance(np.array([0.0, 0.0]), np.array([1.0, 0.0])) == -math.inf
+    with pytest.raises(GeometryError, match="direction"):
+        circle.exit_distance(np.zeros(2), np.zeros(2))
+    with pytest.raises(GeometryError):
+        circle.exit_distance(np.array([math.nan, 0.0]), np.array([1.0, 0.0]))

@@ -183,6 +183,29 @@ class EllipseBarrier:
         """2 A (p - x_bar), 1/m, same shape as p."""
         return (np.asarray(p, dtype=float) - self.center) @ self._hessian
 
+    def exit_distance(self, p: np.ndarray, direction: np.ndarray) -> float:
+        """How far from ``p`` (2,) along ``direction`` (2,, any length but zero) the ray leaves
+        the ellipse, m: the larger root s of h(p + s u) = 0 with u the unit direction,
+        (u^T A u) s^2 + 2 (d^T A u) s + h(p) = 0 for d = p - x_bar. From inside (h < 0) the
+        roots straddle 0, so it is > 0; from outside it is <= 0 when the ray points away.
+
+        Raises:
+            GeometryError: a direction of zero length, or non-finite input.
+        """
+        u = _point("ellipse.direction", direction)
+        norm = float(np.hypot(*u))
+        if norm == 0.0:
+            raise GeometryError("ellipse.direction must not be zero")
+        u = u / norm
+        d = _point("ellipse.p", p) - self.center
+        quad, half = float(u @ self.A @ u), float(d @ self.A @ u)
+        h = float(d @ self.A @ d) - 1.0
+        # Real roots whenever the ray meets the ellipse; a miss has none (no exit: -inf).
+        disc = half * half - quad * h
+        if disc < 0.0:
+            return -math.inf
+        return (-half + math.sqrt(disc)) / quad
+
 
 @dataclass(frozen=True, eq=False)
 class CircleBarrier:
