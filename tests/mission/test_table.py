@@ -51,7 +51,8 @@ def test_only_the_done_state_is_reached_on_the_nominal_events():
 
 def test_the_doc_draws_the_table_the_code_runs():
     blocks = re.findall(r"```mermaid\n(.*?)```", DOC.read_text(), flags=re.S)
-    assert blocks == [MAIN_JOB.mermaid()]
+    # The main job's diagram first, the column mission's after it.
+    assert blocks[0] == MAIN_JOB.mermaid()
     # Each transition appears on its arrow.
     for t in MAIN_JOB.transitions:
         assert f"{t.source} --> {t.target}: " in blocks[0]

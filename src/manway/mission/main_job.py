@@ -19,6 +19,8 @@ __all__ = [
     "LANDED",
     "MAIN_JOB",
     "REPLAN_FAILED",
+    "SAFE_STOP",
+    "safe_stops",
 ]
 
 #: The approach stood at rest on its goal, its verdict good.
@@ -40,6 +42,11 @@ FAILED = "failed"
 #: An unrecoverable fault: a fall, or the whole-body QP failing tick after tick.
 FAULT = "fault"
 
+#: Where every unrecoverable outcome ends a mission.
+SAFE_STOP = State(
+    "safe_stop", "the robot stands still on its four feet; the run reports why", terminal=True
+)
+
 _STATES = (
     State(
         "approach", "walk to the manway's edge under the CBF filter, from where the robot stands"
@@ -51,13 +58,11 @@ _STATES = (
     State("descend", "track the down plan through the manway"),
     State("ascend", "track the up plan back to the upper tray"),
     State("done", "the mission ended, every stage's verdict good", terminal=True),
-    State(
-        "safe_stop", "the robot stands still on its four feet; the run reports why", terminal=True
-    ),
+    SAFE_STOP,
 )
 
 
-def _stops(source: str) -> tuple[Transition, ...]:
+def safe_stops(source: str) -> tuple[Transition, ...]:
     """A state's ways to the safe stop: its verdict failed, a fault, its timeout."""
     return (
         Transition(source, FAILED, "safe_stop", f"{source} failed"),
@@ -84,21 +89,21 @@ MAIN_JOB = MissionTable(
         Transition(
             "approach", REPLAN_FAILED, "safe_stop", "no safe foothold and no re-approach left"
         ),
-        *_stops("approach"),
+        *safe_stops("approach"),
         Transition("gather", GATHERED, "descend", "feet where the plan starts"),
         Transition(
             "gather", GATHER_FAILED, "back_off", "gather failed: back off", recovery="back_off"
         ),
         Transition("gather", GATHER_FAILED, "safe_stop", "gather failed and no retry left"),
-        *_stops("gather"),
+        *safe_stops("gather"),
         Transition("back_off", BACKED_OFF, "approach", "backed off: approach the goal again"),
-        *_stops("back_off"),
+        *safe_stops("back_off"),
         Transition(
             "descend", LANDED, "ascend", "on the lower tray: climb back", guard="climb_back"
         ),
         Transition("descend", LANDED, "done", "on the lower tray"),
-        *_stops("descend"),
+        *safe_stops("descend"),
         Transition("ascend", CLIMBED, "done", "back on the upper tray"),
-        *_stops("ascend"),
+        *safe_stops("ascend"),
     ),
 )
