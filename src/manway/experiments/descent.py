@@ -69,7 +69,7 @@ from manway.mission import (
     Outcome,
     StageWatch,
 )
-from manway.robot import FEET, RobotModel, yaw_of
+from manway.robot import FEET, RobotModel, wrap_angle, yaw_of
 from manway.safety import ReachableReplanner
 from manway.sim.ground_truth import SceneTruth
 from manway.sim.loop import FallMonitor, Stop, simulate
@@ -481,6 +481,13 @@ _APPROACH_SAFETY_CODES = (
 #: A re-approach from inside the filter's ellipse walks straight to the goal: that line must
 #: keep the base this far outside the manway, m (half the A1's body width and a margin).
 _STRAIGHT_LINE_CLEARANCE_M = 0.15
+#: A walk out of the filter's ellipse ends this far beyond it, m: the crawl stops within its
+#: goal tolerance, and the filter's walk must begin outside the ellipse.
+_EXIT_BEYOND_M = 0.1
+#: The least distance from the column's wall to a base the robot walks to (a goal, an
+#: inspection point, the way out of the filter's ellipse), m: the A1's half length with the
+#: arm's housing, and a margin for the walk's sway.
+WALL_CLEARANCE_M = 0.35
 #: The stages of the states that walk (the safe stop stands on the crawl after them).
 _WALKING = ("approach", "gather", "back_off")
 
@@ -629,13 +636,16 @@ class _MainJob:
         if self.watch is not None:
             resume = self._resume(crawl=False)
             if resume is None:
-                self.stage = stage
-                return self._stop(
-                    FAILED,
-                    "no_safe_reapproach",
-                    "the straight line from where the robot stands to the goal crosses the "
-                    "manway, inside the filter's ellipse",
-                )
+                # The manway lies between the robot and the goal, and the filter cannot start
+                # inside its ellipse (on the top tray after the climb back, the start is across
+                # the manway): first out of the ellipse, then the filter's walk from there.
+                start = self.clock()
+                left = self._leave_ellipse(stage, budget_s)
+                if left is not None:
+                    return left
+                budget_s -= self.clock() - start
+                resume = self._resume(crawl=False)
+                assert resume is not None
         run = self._walk(stage, self.config.approach, budget_s, resume)
         self.stages[stage] = run
         self._keep(stage, run.metrics)
@@ -686,28 +696,75 @@ class _MainJob:
             return Outcome(GATHER_FAILED, reason["detail"])
         return self._verdict(metrics, True)
 
-    def back_off(self, budget_s: float) -> Outcome:
-        """The crawl walks the base ``mission.back_off_m`` straight away from the manway's
-        centre (a resumed approach whose goal is there, the heading kept), then stands."""
+    def _away(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where the robot observes itself (2,), and the unit direction from the manway's
+        centre to there (2,)."""
         assert self.watch is not None and self.watch.observation is not None
         p = np.array(self.watch.observation.state.q[0:2], dtype=float)
         away = p - self.manway.center_array
-        target = p + self.config.mission.back_off_m * away / np.linalg.norm(away)
-        local = self.manway.to_local(target)
+        return p, away / np.linalg.norm(away)
+
+    def _walk_away(
+        self, distance_m: float, budget_s: float, face_manway: bool = False
+    ) -> ApproachRun:
+        """The crawl walks the base ``distance_m`` straight away from the manway's centre (a
+        resumed approach whose goal is there), then stands: a back_off stage. It turns first
+        to the goal's heading (by the manway's edge: the heading kept), or, ``face_manway``,
+        to face the manway's centre, and walks backwards."""
+        assert self.watch is not None and self.watch.observation is not None
+        p, away = self._away()
+        local = self.manway.to_local(p + distance_m * away)
         approach = self.config.approach
-        config = replace(
-            approach, mission=replace(approach.mission, goal_m=(float(local[0]), float(local[1])))
-        )
+        mission = replace(approach.mission, goal_m=(float(local[0]), float(local[1])))
+        if face_manway:
+            facing = math.atan2(-away[1], -away[0]) - self.manway.yaw
+            mission = replace(mission, goal_yaw_rad=wrap_angle(facing))
+        config = replace(approach, mission=mission)
         yaw = yaw_of(self.watch.observation.state.q)
         resume = ApproachResume(self.clock(), (float(p[0]), float(p[1])), yaw, "turn", True)
         run = self._walk("back_off", config, budget_s, resume)
         self._keep("back_off", run.metrics)
+        return run
+
+    def back_off(self, budget_s: float) -> Outcome:
+        """The crawl walks the base ``mission.back_off_m`` straight away from the manway's
+        centre, then stands."""
+        run = self._walk_away(self.config.mission.back_off_m, budget_s)
         fault = self._fault_or_verdict(run.metrics)
         if fault is not None:
             return fault
         if run.metrics["success"]:
             return Outcome(BACKED_OFF, f"{self.config.mission.back_off_m} m back, at rest")
         return self._verdict(run.metrics, run.loop.stop is not None)
+
+    def _leave_ellipse(self, stage: str, budget_s: float) -> Outcome | None:
+        """Inside the filter's ellipse with the manway between the robot and its goal: the
+        crawl walks straight away from the manway's centre to ``_EXIT_BEYOND_M`` outside the
+        ellipse, where the filter's walk can begin (None once it stands there), facing the
+        manway: the filter's walk holds the heading it begins with, and a manway in view keeps
+        the fix and so the estimate within the filter's budget while the robot walks round it
+        (facing away, the walk home on the top tray stopped on estimate_unfit). Refused
+        (no_safe_reapproach) where that point is not well inside the column."""
+        p, away = self._away()
+        distance = enforced_barrier(self.config.approach).exit_distance(p, away) + _EXIT_BEYOND_M
+        column = self.plant.column
+        out = p + distance * away
+        if np.hypot(*(out - column.column_center_m)) > column.column_radius_m - WALL_CLEARANCE_M:
+            self.stage = stage
+            return self._stop(
+                FAILED,
+                "no_safe_reapproach",
+                "the straight line from where the robot stands to the goal crosses the manway, "
+                "inside the filter's ellipse, and the way out of the ellipse meets the column's "
+                "wall",
+            )
+        run = self._walk_away(distance, budget_s, face_manway=True)
+        fault = self._fault_or_verdict(run.metrics)
+        if fault is not None:
+            return fault
+        if not run.metrics["success"]:
+            return self._verdict(run.metrics, run.loop.stop is not None)
+        return None
 
     def _track(self, stage: str, plan: TransitionPlan, config: TransitionRunConfig) -> Outcome:
         assert self.sensing is not None and self.estimation is not None
