@@ -23,6 +23,8 @@ from manway.robot.description import MJCF_PATH, ContactConfig
 from manway.validation import boolean, finite, finite_array, integer, positive
 
 __all__ = [
+    "INSPECTION_CAMERA",
+    "INSPECTION_CAMERA_YAW_RAD",
     "ColumnConfig",
     "TrayConfig",
     "WeirConfig",
@@ -309,9 +311,45 @@ def scene_spec(cfg: ColumnConfig = ColumnConfig()) -> mujoco.MjSpec:
     side.pos = [0.25, -0.9, 0.25]
     side.mode = mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY
     side.targetbody = "trunk"
+    _add_inspection_camera(spec)
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
     return spec
+
+
+#: The body camera's name (``inspection``): fixed to the trunk's front-left corner, looking
+#: :data:`INSPECTION_CAMERA_YAW_RAD` to the left of the trunk's +x axis, tilted down by
+#: :data:`INSPECTION_CAMERA_TILT_RAD`.
+INSPECTION_CAMERA = "inspection"
+#: Where it sits on the trunk (trunk frame, m): the front-left corner of the body, below its
+#: top.
+INSPECTION_CAMERA_POS_M = (0.14, 0.09, -0.02)
+#: How far left of the heading it looks, rad: the arm's low pose hangs the roller in front of
+#: the body's centre line, and this keeps it out of the image (at the edge of the field).
+INSPECTION_CAMERA_YAW_RAD = math.radians(40.0)
+#: Its tilt below the horizontal, rad: standing at 0.25 m it sees the tray from about 0.4 m
+#: out, where a weir or a tray's valves stand.
+INSPECTION_CAMERA_TILT_RAD = math.radians(20.0)
+#: Its vertical field of view, deg (4:3 images: 69 deg horizontally).
+INSPECTION_CAMERA_FOVY_DEG = 55.0
+
+
+def _add_inspection_camera(spec: mujoco.MjSpec) -> None:
+    """The body camera that takes the inspection images, on the trunk. It is part of the
+    scene, not of the robot's MJCF, so the robot model (and the plans made on it) stays as it
+    is."""
+    camera = spec.body("trunk").add_camera()
+    camera.name = INSPECTION_CAMERA
+    camera.pos = list(INSPECTION_CAMERA_POS_M)
+    yaw, tilt = INSPECTION_CAMERA_YAW_RAD, INSPECTION_CAMERA_TILT_RAD
+    # MuJoCo's camera looks along its -z axis with +y up: x to its right, y up and tilted
+    # towards the view, so -z points along the view's heading, down by the tilt.
+    forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    right = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+    up = math.sin(tilt) * forward + np.array([0.0, 0.0, math.cos(tilt)])
+    camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    camera.alt.xyaxes = [*right, *up]
+    camera.fovy = INSPECTION_CAMERA_FOVY_DEG
 
 
 def build_scene(cfg: ColumnConfig = ColumnConfig()) -> mujoco.MjModel:

@@ -80,7 +80,7 @@ def _bad_files(tmp_path: Path) -> dict[str, Path]:
     [
         ("empty", "is empty"),
         ("binary", "UTF-8"),
-        ("unknown-kind", "experiment must be one of approach, descent, transition, walk"),
+        ("unknown-kind", "experiment must be one of approach, column, descent, transition, walk"),
         ("no-kind", "experiment must be one of"),
     ],
 )

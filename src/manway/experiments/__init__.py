@@ -23,6 +23,7 @@ from manway.config import apply_overrides, from_dict, read_toml, to_dict
 from manway.errors import ConfigError
 from manway.experiments.approach import ApproachConfig
 from manway.experiments.approach_run import run_approach
+from manway.experiments.column import ColumnMissionConfig, run_column
 from manway.experiments.descent import DescentConfig, run_descent
 from manway.experiments.result import RunResult, write_json
 from manway.experiments.transition import TransitionRunConfig, run_transition
@@ -50,6 +51,7 @@ class ExperimentKind:
 
 EXPERIMENTS: dict[str, ExperimentKind] = {
     "approach": ExperimentKind(ApproachConfig, run_approach),
+    "column": ExperimentKind(ColumnMissionConfig, run_column),
     "descent": ExperimentKind(DescentConfig, run_descent),
     "transition": ExperimentKind(TransitionRunConfig, run_transition),
     "walk": ExperimentKind(WalkConfig, run_walk),
@@ -73,6 +75,7 @@ OUTPUTS = (
     "fig8.png",
     "fig6.png",
     "fig6_up.png",
+    "column.png",
     "walk.png",
     "estimation.png",
     REPLAY_FILE,

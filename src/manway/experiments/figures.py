@@ -19,8 +19,10 @@ if TYPE_CHECKING:
     from manway.experiments.approach_run import ApproachRun
     from manway.experiments.transition import TransitionRun
     from manway.safety.barrier import EllipseBarrier
+    from manway.sim.run_log import RunLog
+    from manway.world import ColumnConfig
 
-__all__ = ["plot_fig6", "plot_fig8"]
+__all__ = ["plot_column_path", "plot_fig6", "plot_fig8"]
 
 _GAIT_COLOURS = {"trot": "tab:blue", "crawl": "tab:red"}
 
@@ -168,6 +170,50 @@ def plot_fig6(result: TransitionRun, robot: RobotModel, path: Path) -> None:
         "shaded: phases (a all feet, r rear, f front); dark: waiting for touch-down",
         fontsize=10,
     )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_column_path(
+    log: RunLog, column: ColumnConfig, inspections: list[dict[str, Any]], path: Path
+) -> None:
+    """The column mission's path: (a) the side view (x, z) with the trays and their manways
+    cut out, (b) the top view (x, y) with each tray's manway, the path coloured by the tray
+    walked on and the inspection points where their images were taken."""
+    a = log.arrays()
+    q = a["q"]
+    fig, (side, top) = plt.subplots(1, 2, figsize=(13, 5.5))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    r, (cx, cy) = column.column_radius_m, column.column_center_m
+    for k, tray in enumerate(column.trays):
+        z = column.tray_top_z(k)
+        colour = colours[k % len(colours)]
+        lo, hi = cx - r, cx + r
+        if tray.manway is None:
+            side.plot([lo, hi], [z, z], color=colour, lw=3)
+        else:
+            xs = tray.manway.vertices()[:, 0]
+            side.plot([lo, xs.min()], [z, z], color=colour, lw=3)
+            side.plot([xs.max(), hi], [z, z], color=colour, lw=3, label=f"tray {k}")
+            outline = np.vstack([tray.manway.vertices(), tray.manway.vertices()[:1]])
+            top.plot(outline[:, 0], outline[:, 1], color=colour, lw=2, label=f"manway {k}")
+    # The tray each frame walks on: the highest tray surface below the base.
+    levels = np.array([column.tray_top_z(k) for k in range(len(column.trays))])
+    on = np.argmax(levels[None, :] <= q[:, 2:3] - 0.05, axis=1)
+    side.plot(q[:, 0], q[:, 2], color="k", lw=1, label="base (true)")
+    for k in np.unique(on):
+        mask = on == k
+        top.plot(q[mask, 0], q[mask, 1], ".", ms=1, color=colours[int(k) % len(colours)])
+    for shot in inspections:
+        top.plot(*shot["position_m"], "k*", ms=10)
+        top.annotate(f"tray {shot['tray']} {shot['name']}", shot["position_m"], fontsize=7)
+    circle = np.linspace(0.0, 2.0 * np.pi, 181)
+    top.plot(cx + r * np.cos(circle), cy + r * np.sin(circle), color="0.5", lw=1)
+    side.set(xlabel="x (m)", ylabel="z (m)", title="(a) side view")
+    top.set(xlabel="x (m)", ylabel="y (m)", title="(b) top view, path by tray", aspect="equal")
+    side.legend(fontsize=7, loc="upper right")
+    top.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
