@@ -32,11 +32,17 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
 @pytest.mark.parametrize(
-    "path", ["approach.toml", "descent.toml", "transition_down.toml", "walk.toml"]
+    "path", ["approach.toml", "descent.toml", "column.toml", "transition_down.toml", "walk.toml"]
 )
 def test_every_experiment_observes_through_the_estimator_by_default(path):
     config = load_experiment(EXPERIMENTS / path)
-    sensing = config.approach.sensing if isinstance(config, DescentConfig) else config.sensing
+    if isinstance(config, DescentConfig):
+        sensing = config.approach.sensing
+    elif config.experiment == "column":
+        # Every walk's, and through the walks every stage's: one estimate spans the mission.
+        sensing = config.walk.sensing
+    else:
+        sensing = config.sensing
     assert sensing.mode == "estimated" and sensing.manway_fix
     for schema in (ApproachConfig, TransitionRunConfig, WalkConfig):
         assert schema().sensing.mode == "estimated"
