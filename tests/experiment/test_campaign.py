@@ -23,6 +23,7 @@ from manway.viewer import open_replay
 
 CAMPAIGN = Path(__file__).resolve().parents[2] / "experiments" / "campaign.toml"
 MAIN_JOB = CAMPAIGN.with_name("campaign_descent.toml")
+COLUMN = CAMPAIGN.with_name("campaign_column.toml")
 #: A run this short cannot reach the goal: the campaign's machinery is what is tested.
 SHORT = 'campaign.overrides=["mission.timeout_s=2.0"]'
 
@@ -124,6 +125,61 @@ def test_the_main_job_draws_its_approach_and_whole_inch_spacings():
         assert abs(offset - round(offset)) < 1e-9 and abs(offset) <= 2 + 1e-9
         spacings.add(round(offset))
     assert len(spacings) >= 3
+
+
+def test_the_column_mission_draws_its_top_manway_its_start_and_its_walks_sensing():
+    """The column kind: the geometry draws move the top tray's manway and the start, the
+    sensing draws reach every walk's template, the spacing is set in the file as the plant's;
+    the lower trays stay where the file puts them, and every scenario's plans fit (a landing
+    in a manway below is a redraw)."""
+    from manway.experiments import load_experiment
+
+    campaign = load_campaign(COLUMN)
+    file = load_experiment(COLUMN.with_name("column.toml"))
+    for k in range(4):
+        s = draw_scenario(campaign, k)
+        f, config = s.factors, s.config
+        assert config.experiment == "column"
+        top = config.trays[0].manway
+        assert top.center_m == (f["manway_center_x_m"], f["manway_center_y_m"])
+        assert top.yaw_rad == f["manway_yaw_rad"]
+        assert config.start.position_m == (f["start_x_m"], f["start_y_m"])
+        assert config.trays[1:] == file.trays[1:]
+        assert config.spacing_m == s.perturbation.spacing_m == TRAY_SPACING_M
+        assert config.walk.output.video is False
+        sensors = config.walk.sensing.sensors
+        assert sensors.delay_ticks == f["sensing_latency_ticks"]
+        assert config.walk.sensing.fix.seed == sensors.seed == int(f["sensing_seed"])
+
+
+def test_the_column_mission_runs_on_the_scenarios_plant(tmp_path, monkeypatch):
+    """The column kind's runner hands the mission the file's column with the drawn physics and
+    pushes, and refuses a scenario whose spacing is not the file's."""
+    import dataclasses
+
+    from manway.experiments import campaign_run
+    from manway.experiments.result import RunResult
+
+    s = draw_scenario(load_campaign(COLUMN, ["disturbance.push_count=[2, 2]"]), 0)
+    seen = {}
+
+    def mission(config, out_dir, progress, plant):
+        seen["plant"] = plant
+        return RunResult("column", True, {"success": True}, details={"walks": []})
+
+    monkeypatch.setattr(campaign_run, "run_column", mission)
+    result = run_perturbed(s.config, s.perturbation, tmp_path / "run")
+    plant = seen["plant"]
+    assert plant.column == s.config.column()
+    assert plant.pushes == s.perturbation.pushes and len(plant.pushes) == 2
+    for foot in ("FR", "FL", "RR", "RL"):
+        friction = plant.model.geom_friction[plant.model.geom(f"{foot}_foot").id, 0]
+        assert friction == pytest.approx(s.factors["foot_friction"])
+    assert result.metrics["pushes_applied"] == 0
+    assert math.isnan(result.metrics["min_foothold_clearance_m"])
+    other = dataclasses.replace(s.perturbation, spacing_m=TRAY_SPACING_M + 0.0254)
+    with pytest.raises(ConfigError, match="set spacing_m"):
+        run_perturbed(s.config, other, tmp_path / "other")
 
 
 @pytest.mark.parametrize(

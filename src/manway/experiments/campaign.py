@@ -36,7 +36,7 @@ from manway.experiments.campaign_report import (
     write_report,
 )
 from manway.experiments.campaign_run import (
-    APPROACH_PREFIX,
+    KIND_KEYS,
     KINDS,
     PlantPerturbation,
     approach_of,
@@ -364,7 +364,7 @@ def _sensing_overrides(config: Any, factors: dict[str, float]) -> tuple[str, ...
     kind = config.experiment
     sensors = approach_of(config).sensing.sensors
     scale, seed = factors["sensing_noise_scale"], int(factors["sensing_seed"])
-    prefix = f"{APPROACH_PREFIX[kind]}sensing"
+    prefix = f"{KIND_KEYS[kind].walk}sensing"
     return (
         *(f"{prefix}.sensors.{name}={getattr(sensors, name) * scale!r}" for name in _SENSOR_NOISE),
         f"{prefix}.sensors.delay_ticks={int(factors['sensing_latency_ticks'])}",
@@ -376,13 +376,15 @@ def _sensing_overrides(config: Any, factors: dict[str, float]) -> tuple[str, ...
 def _overrides(factors: dict[str, float], video: bool, kind: str) -> tuple[str, ...]:
     """The geometry as ``--set`` overrides on an experiment file of ``kind`` (floats as repr:
     TOML reads them back exactly)."""
-    f, prefix = factors, APPROACH_PREFIX[kind]
+    f, keys = factors, KIND_KEYS[kind]
+    spacing = () if keys.spacing is None else (f"{keys.spacing}={f['tray_spacing_m']!r}",)
     return (
-        f"{prefix}manway.center_m=[{f['manway_center_x_m']!r}, {f['manway_center_y_m']!r}]",
-        f"{prefix}manway.yaw_rad={f['manway_yaw_rad']!r}",
-        f"{prefix}start.position_m=[{f['start_x_m']!r}, {f['start_y_m']!r}]",
-        f"{prefix}start.yaw_rad={f['start_yaw_rad']!r}",
-        f"{prefix}output.video={'true' if video else 'false'}",
+        f"{keys.manway}.center_m=[{f['manway_center_x_m']!r}, {f['manway_center_y_m']!r}]",
+        f"{keys.manway}.yaw_rad={f['manway_yaw_rad']!r}",
+        f"{keys.start}.position_m=[{f['start_x_m']!r}, {f['start_y_m']!r}]",
+        f"{keys.start}.yaw_rad={f['start_yaw_rad']!r}",
+        f"{keys.walk}output.video={'true' if video else 'false'}",
+        *spacing,
     )
 
 

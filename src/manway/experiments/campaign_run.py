@@ -16,6 +16,7 @@ from manway.errors import ConfigError
 from manway.experiments import run
 from manway.experiments.approach import ApproachConfig
 from manway.experiments.approach_run import ApproachRun, run_approach
+from manway.experiments.column import ColumnMissionConfig, run_column
 from manway.experiments.descent import DescentConfig, run_descent
 from manway.experiments.result import RunResult
 from manway.geometry import Manway
@@ -23,19 +24,38 @@ from manway.sim.physics import DisturbedPlant, PhysicsConfig, Push, apply_physic
 from manway.world import build_scene, manway_column
 
 __all__ = [
-    "APPROACH_PREFIX",
     "KINDS",
+    "KIND_KEYS",
+    "KindKeys",
     "PlantPerturbation",
     "approach_of",
     "foothold_clearance_m",
     "run_perturbed",
 ]
 
-#: The experiment kinds a campaign can run: each runs on a plant the campaign perturbs.
-KINDS = ("approach", "descent")
-#: Where a kind's file keeps its approach's tables (manway, start, sensing, output): the
-#: geometry and sensing draws are set under this prefix.
-APPROACH_PREFIX = {"approach": "", "descent": "approach."}
+
+@dataclass(frozen=True)
+class KindKeys:
+    """Where a kind's file keeps what a scenario draws: ``manway`` and ``start``, the tables of
+    the manway the robot walks to first and of its start; ``walk``, the prefix of its walks'
+    ``sensing`` and ``output`` tables; ``spacing``, the key of its trays' spacing (None: the
+    file has none, the plant's column alone is drawn and the plans follow it)."""
+
+    manway: str
+    start: str
+    walk: str
+    spacing: str | None = None
+
+
+#: The experiment kinds a campaign can run (each on a plant the campaign perturbs), and where
+#: each one's file keeps what is drawn. The column mission's draws move its top tray's manway
+#: and its start; its lower trays stay where the file puts them.
+KIND_KEYS = {
+    "approach": KindKeys("manway", "start", ""),
+    "descent": KindKeys("approach.manway", "approach.start", "approach."),
+    "column": KindKeys("trays[0].manway", "start", "walk.", "spacing_m"),
+}
+KINDS = tuple(KIND_KEYS)
 
 
 @dataclass(frozen=True)
@@ -62,7 +82,10 @@ def foothold_clearance_m(manway: Manway, feet_xy_world: np.ndarray) -> float:
 
 
 def approach_of(config: Any) -> ApproachConfig:
-    """The approach a config of a kind in :data:`KINDS` walks (the main job's first stage)."""
+    """The approach a config of a kind in :data:`KINDS` walks (the main job's first stage; the
+    column mission's template of every walk)."""
+    if config.experiment == "column":
+        return config.walk
     return config if config.experiment == "approach" else config.approach
 
 
@@ -80,15 +103,20 @@ def _perturbed_plant(approach: ApproachConfig, perturbation: PlantPerturbation) 
     return DisturbedPlant(model, column, pushes=perturbation.pushes)
 
 
-def _scored(
-    result: RunResult, walks: Sequence[ApproachRun], manway: Manway, plant: DisturbedPlant
-) -> RunResult:
-    """The run with the campaign's own figures: the least clearance to the manway of every
-    touchdown of its walks by the manway (each approach and back-off), the pushes applied."""
+def _scored(result: RunResult, walks: Sequence[ApproachRun], plant: DisturbedPlant) -> RunResult:
+    """The run with the campaign's own figures: the least clearance of every touchdown of its
+    walks (each approach, back-off and, in a column, walk across a tray) to the manway that walk
+    went by, the pushes applied."""
     metrics = dict(result.metrics)
-    touchdowns = [td for walk in walks for td in walk.scorer.touchdowns]
-    feet = np.array([td[2][:2] for td in touchdowns]).reshape(-1, 2)
-    metrics["min_foothold_clearance_m"] = foothold_clearance_m(manway, feet)
+    clearances = [
+        foothold_clearance_m(
+            walk.mission.manway,
+            np.array([td[2][:2] for td in walk.scorer.touchdowns]).reshape(-1, 2),
+        )
+        for walk in walks
+        if walk.scorer.touchdowns
+    ]
+    metrics["min_foothold_clearance_m"] = min(clearances, default=math.nan)
     metrics["pushes_applied"] = len(plant.applied)
     success = bool(metrics["success"])
     reason = "" if success else _approach_reason(metrics)
@@ -101,7 +129,7 @@ def _approach(
     """Experiment 2 on the perturbed plant."""
     plant = _perturbed_plant(config, perturbation)
     result = run_approach(config, out_dir, progress, plant=plant)
-    return _scored(result, (result.details,), config.manway.manway(), plant)
+    return _scored(result, (result.details,), plant)
 
 
 def _descent(
@@ -110,8 +138,28 @@ def _descent(
     """The main job on the perturbed plant, with the transition plans of its spacing."""
     plant = _perturbed_plant(config.approach, perturbation)
     result = run_descent(config, out_dir, progress, plant=plant)
-    walks = result.details.get("walks", ())
-    return _scored(result, walks, config.approach.manway.manway(), plant)
+    return _scored(result, result.details.get("walks", ()), plant)
+
+
+def _column(
+    config: ColumnMissionConfig,
+    out_dir: Path | None,
+    progress: bool,
+    perturbation: PlantPerturbation,
+) -> RunResult:
+    """The column mission on the perturbed plant: the file's column (its spacing is the
+    scenario's, set as ``spacing_m``, so the plans are that spacing's), the physics, the pushes."""
+    column = config.column()
+    if abs(column.spacing_m - perturbation.spacing_m) > 1e-9:
+        raise ConfigError(
+            f"the scenario's trays are {perturbation.spacing_m} m apart, its column file's "
+            f"{column.spacing_m} m: set spacing_m to the scenario's"
+        )
+    model = build_scene(column)
+    apply_physics(model, perturbation.physics)
+    plant = DisturbedPlant(model, column, pushes=perturbation.pushes)
+    result = run_column(config, out_dir, progress, plant=plant)
+    return _scored(result, result.details.get("walks", ()), plant)
 
 
 def _approach_reason(metrics: dict[str, Any]) -> str:
@@ -129,7 +177,11 @@ def _approach_reason(metrics: dict[str, Any]) -> str:
     return "did not reach the goal within mission.timeout_s"
 
 
-_RUNNERS: dict[str, Callable[..., RunResult]] = {"approach": _approach, "descent": _descent}
+_RUNNERS: dict[str, Callable[..., RunResult]] = {
+    "approach": _approach,
+    "descent": _descent,
+    "column": _column,
+}
 
 
 def run_perturbed(
