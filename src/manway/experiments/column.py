@@ -58,7 +58,6 @@ from manway.mission import (
     FAILED,
     LANDED,
     TIMEOUT,
-    MissionMachine,
     Outcome,
 )
 from manway.mission.column import COLUMN_MISSION, INSPECTED
@@ -732,29 +731,17 @@ def run_column(
     image_dir = None if out_dir is None else out_dir / "inspection"
     job = _ColumnJob(config, legs, plant, recorder, log, progress, image_dir)
     m = config.mission
-    machine = MissionMachine(
+    record = job.run_table(
         COLUMN_MISSION,
+        m.timeout_s.by_state(),
+        (m.approach_attempts, m.gather_attempts),
+        guards={"going_down": job.going_down, "on_top": job.on_top},
         handlers={
-            "approach": job.approach,
-            "gather": job.gather,
-            "back_off": job.back_off,
-            "descend": job.descend,
             "inspect": job.inspect,
             "walk_to_next": job.walk_to_next,
-            "ascend": job.ascend,
             "return_to_start": job.return_to_start,
         },
-        timeouts_s=m.timeout_s.by_state(),
-        attempts={"re_approach": m.approach_attempts - 1, "back_off": m.gather_attempts - 1},
-        guards={"going_down": job.going_down, "on_top": job.on_top},
-        clock=job.clock,
-        on_enter={"safe_stop": job.safe_stop},
     )
-    try:
-        record = machine.run()
-    finally:
-        if recorder is not None:
-            recorder.close()
     planned = sum(len(config.trays[k].inspect) for k in range(1, config.descents + 1))
     trays = {f"tray{k}": _tray_safety(job.records, k) for k in range(config.descents + 1)}
     safety: dict[str, Any] = {

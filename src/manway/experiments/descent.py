@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,8 @@ from manway.mission import (
     REPLAN_FAILED,
     TIMEOUT,
     MissionMachine,
+    MissionRecord,
+    MissionTable,
     Outcome,
     StageWatch,
 )
@@ -804,6 +807,39 @@ class _MainJob:
         assert self.up is not None
         return self._track("ascent", self.up, self.config.ascent)
 
+    def run_table(
+        self,
+        table: MissionTable,
+        timeouts_s: dict[str, float],
+        attempts: tuple[int, int],
+        guards: dict[str, Callable[[], bool]],
+        handlers: dict[str, Callable[[float], Outcome]] | None = None,
+    ) -> MissionRecord:
+        """Run ``table`` on these stages (the main job's handlers, and ``handlers`` beside
+        them) with each state's timeout and the (approaches, gathers) ``attempts``; the video
+        is closed at the end, however the run ends."""
+        machine = MissionMachine(
+            table,
+            handlers={
+                "approach": self.approach,
+                "gather": self.gather,
+                "back_off": self.back_off,
+                "descend": self.descend,
+                "ascend": self.ascend,
+                **(handlers or {}),
+            },
+            timeouts_s=timeouts_s,
+            attempts={"re_approach": attempts[0] - 1, "back_off": attempts[1] - 1},
+            guards=guards,
+            clock=self.clock,
+            on_enter={"safe_stop": self.safe_stop},
+        )
+        try:
+            return machine.run()
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+
     def safe_stop(self, outcome: Outcome | None) -> None:
         """Stand still on four feet: after a walking stage, the running crawl brought to rest
         (zero command, the crawl held) within ``mission.safe_stop_s``; after a fall there is
@@ -892,26 +928,12 @@ def run_descent(
         + int(round(m.safe_stop_s / dt)),
     )
     job = _MainJob(config, plant, scene, plan, up, recorder, log, progress)
-    machine = MissionMachine(
+    record = job.run_table(
         MAIN_JOB,
-        handlers={
-            "approach": job.approach,
-            "gather": job.gather,
-            "back_off": job.back_off,
-            "descend": job.descend,
-            "ascend": job.ascend,
-        },
-        timeouts_s=m.timeout_s.by_state(),
-        attempts={"re_approach": m.approach_attempts - 1, "back_off": m.gather_attempts - 1},
+        m.timeout_s.by_state(),
+        (m.approach_attempts, m.gather_attempts),
         guards={"climb_back": lambda: up is not None},
-        clock=job.clock,
-        on_enter={"safe_stop": job.safe_stop},
     )
-    try:
-        record = machine.run()
-    finally:
-        if recorder is not None:
-            recorder.close()
     metrics: dict[str, Any] = {
         "success": False,
         "failed_stage": "",
