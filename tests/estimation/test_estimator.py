@@ -153,6 +153,19 @@ def test_manway_fix_respects_its_field_of_view(robot, standing_q):
     assert all(fix.measure(standing_q, 0.1 * k) is None for k in range(20))
 
 
+def test_a_retargeted_fix_sees_the_new_manway_on_its_tray(standing_q):
+    """A mission that moves to another tray matches the fix to that tray's manway: behind
+    the robot the old one is unseen, the new one ahead is seen at its own height."""
+    fix = ManwayFix(Manway(center=(standing_q[0] - 1.0, standing_q[1])), 0.0)
+    ahead = Manway(center=(standing_q[0] + 1.0, standing_q[1] + 0.2))
+    fix.retarget(ahead, -0.458)
+    readings = [fix.measure(standing_q, 0.1 * k) for k in range(20)]
+    seen = [r for r in readings if r is not None]
+    assert len(seen) >= 12  # 10 % dropouts
+    center = np.mean([r.center_base_m for r in seen], axis=0)
+    np.testing.assert_allclose(center, [1.0, 0.2, -0.458 - standing_q[2]], atol=0.01)
+
+
 def test_time_going_back_is_refused(trot, robot):
     estimator = StateEstimator(robot)
     estimator.update(trot.low[10], np.ones(4))
