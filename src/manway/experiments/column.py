@@ -41,9 +41,9 @@ from manway.experiments.descent import (
     WALL_CLEARANCE_M,
     DescentConfig,
     GatherConfig,
+    MainJob,
     MissionConfig,
     StateTimeoutsConfig,
-    _MainJob,
     ascent_plan,
     descent_plan,
 )
@@ -467,7 +467,7 @@ def column_legs(config: ColumnMissionConfig) -> ColumnLegs:
     return ColumnLegs(tuple(down), tuple(up), home, tuple(inspect))
 
 
-class _ColumnJob(_MainJob):
+class _ColumnJob(MainJob):
     """The column mission's stages on one plant, as the mission machine's handlers. It runs the
     main job's handlers leg by leg (:meth:`_use` points them at a walk's config, its manway and
     the plan its gather is for) and adds the column's own: inspect, walk_to_next,
@@ -545,7 +545,7 @@ class _ColumnJob(_MainJob):
         manway on the way down, which fig8_tray<k> shows."""
         self.state = state
         self._use(leg)
-        outcome = _MainJob.approach(self, budget_s, state)
+        outcome = MainJob.approach(self, budget_s, state)
         if outcome.event == ARRIVED and figure:
             self.figure_runs[f"fig8_tray{self.tray}"] = self.stages[state]
         return outcome

@@ -89,8 +89,10 @@ from manway.validation import in_range, integer, positive
 __all__ = [
     "DescentConfig",
     "GatherConfig",
+    "MainJob",
     "MissionConfig",
     "StateTimeoutsConfig",
+    "WALL_CLEARANCE_M",
     "ascent_plan",
     "descent_plan",
     "gather_command",
@@ -495,7 +497,7 @@ WALL_CLEARANCE_M = 0.35
 _WALKING = ("approach", "gather", "back_off")
 
 
-class _MainJob:
+class MainJob:
     """The main job's stages on one plant, as the mission machine's handlers: each runs its
     stage in closed loop from where the robot stands, keeps its metrics, and answers how it
     ended (:class:`~manway.mission.Outcome`). One sensing estimate, one walking controller and
@@ -927,7 +929,7 @@ def run_descent(
         + (track_ticks(up, config.ascent, dt) if up is not None else 0)
         + int(round(m.safe_stop_s / dt)),
     )
-    job = _MainJob(config, plant, scene, plan, up, recorder, log, progress)
+    job = MainJob(config, plant, scene, plan, up, recorder, log, progress)
     record = job.run_table(
         MAIN_JOB,
         m.timeout_s.by_state(),
