@@ -256,3 +256,27 @@ def test_at_its_goal_the_robot_stands_on_the_crawl_wherever_the_goal_is():
     # Standing off the goal: back to final, the crawl still held.
     assert not mission.finished(10.0, goal + 0.05, at_rest=True)
     assert mission.phase == "final" and mission.gait_h(goal) == -1.0
+
+
+@pytest.mark.parametrize(("crawl_from", "held"), [("done", False), ("turn", True)])
+def test_the_crawl_is_held_from_the_phase_the_file_names(crawl_from, held):
+    """Resumed in the turn at a goal far from the manway (where h_gait trots): the default
+    holds the crawl only once done; ``crawl_from = "turn"`` from the turn on."""
+    from manway.experiments.approach import ApproachMission, ApproachResume
+
+    far = [
+        "mission.goal_m=[-1.0, 0.0]",
+        "mission.intermediate_m=[-1.0, 0.0]",
+        f'mission.crawl_from="{crawl_from}"',
+    ]
+    config = load_experiment(EXPERIMENT, far)
+    goal = config.manway.manway().to_world(np.array([-1.0, 0.0]))
+    resume = ApproachResume(0.0, (float(goal[0]), float(goal[1])), 0.0, "turn")
+    mission = ApproachMission(config, resume=resume)
+    assert bool(mission.gait_h(goal) == -1.0) is held
+    assert mission.h_gait.h(goal) > 0.0
+
+
+def test_a_crawl_from_that_is_no_later_phase_is_refused():
+    with pytest.raises(ConfigError, match="mission.crawl_from"):
+        load_experiment(EXPERIMENT, ['mission.crawl_from="approach"'])

@@ -49,7 +49,7 @@ from manway.sim.plant import PlantConfig
 from manway.sim.sensing import SensingConfig
 from manway.sim.tick_records import TickRecords
 from manway.types import Observation
-from manway.validation import in_range, integer, nonnegative, positive
+from manway.validation import choice, in_range, integer, nonnegative, positive
 from manway.world import ColumnConfig, manway_column
 
 __all__ = [
@@ -63,6 +63,8 @@ __all__ = [
     "enforced_barrier",
 ]
 
+#: The mission's phases, in the order it goes through them.
+PHASES = ("approach", "turn", "final", "done")
 #: The final reference has arrived when it is this fraction of the goal tolerance from the goal.
 _ARRIVED = 0.1
 #: A robot at rest further than this fraction of the goal tolerance from the goal walks back.
@@ -118,6 +120,11 @@ class MissionConfig:
     """intermediate_m, goal_m: (x, y) in the manway's frame, m; goal_yaw_rad: heading in the
     manway's frame (pi: facing the manway from its +x side). Tolerances end each phase, and
     goal_tolerance_m, yaw_tolerance_rad judge the pose the run ends in.
+    crawl_from: the phase from which the crawl is held wherever h_gait would trot: ``"done"``
+    (at the goal: a trot there only steps in place), or ``"turn"`` (the turn and the walk onto
+    the goal too: a trot turning or stepping onto a goal far from the manway sways some
+    10 cm about it and bounces 4-5 cm, which under a tray above with the arm low costs the
+    clearance to that tray); ``"final"`` between the two.
     yaw_gain (1/s) and max_yaw_rate_radps of the heading loop; hold_s: least time at the goal
     before the run may end (at rest); hold_gain (1/s): the final reference's gain when it walks
     a robot that stands off the goal back onto it; timeout_s: the whole run. The reduced
@@ -139,6 +146,7 @@ class MissionConfig:
     intermediate_m: tuple[float, float] = (0.56, -0.45)
     goal_m: tuple[float, float] = (0.37, 0.0)
     goal_yaw_rad: float = math.pi
+    crawl_from: str = "done"
     intermediate_tolerance_m: float = 0.06
     goal_tolerance_m: float = 0.04
     yaw_tolerance_rad: float = 0.08
@@ -160,6 +168,7 @@ class MissionConfig:
             "timeout_s",
         ):
             positive(f"mission.{name}", getattr(self, name))
+        choice("mission.crawl_from", self.crawl_from, PHASES[1:])
 
 
 @dataclass(frozen=True)
@@ -338,10 +347,12 @@ class ApproachMission:
         #: The heading the approach phase holds, rad.
         self.heading_rad = config.start.yaw_rad if resume is None else resume.yaw_rad
         #: The crawl is held (h_gait = -1) from the start for a resume that asks for it, and
-        #: for everyone once the mission is ``done``: at its goal the robot stands on the
-        #: crawl, wherever the goal is (a trot only steps in place).
+        #: for everyone from ``mission.crawl_from`` on (at the latest once the mission is
+        #: ``done``: at its goal the robot stands on the crawl, wherever the goal is; a trot
+        #: only steps in place).
         self._hold_crawl = resume is not None and resume.crawl
         self.phase = "approach" if resume is None else resume.phase
+        self._hold_crawl |= PHASES.index(self.phase) >= PHASES.index(m.crawl_from)
         self.p_ref = np.asarray(start, dtype=float).copy()
         #: The velocity the base is commanded to move at (world, m/s): the reduced model's.
         self.velocity_world = np.zeros(2)
@@ -377,6 +388,8 @@ class ApproachMission:
     def _set_phase(self, t: float, phase: str) -> None:
         self.phase = phase
         self.phase_log.append((t, phase))
+        if PHASES.index(phase) >= PHASES.index(self.config.mission.crawl_from):
+            self._hold_crawl = True
 
     def __call__(self, observation: Observation, gait: str) -> Command:
         """The gait command for this tick (and the phase transitions it implies)."""
@@ -438,7 +451,6 @@ class ApproachMission:
             if np.linalg.norm(self._final_ref - self.goal_world) < _ARRIVED * m.goal_tolerance_m:
                 self._set_phase(t, "done")
                 self._done_since = t
-                self._hold_crawl = True
         if self.phase == "done":
             # A zero command with the crawl held: the crawl settles its feet and stands (a
             # trot there switches to it first); it holds the base reference where it is (a

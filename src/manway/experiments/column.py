@@ -314,7 +314,12 @@ def _walk_config(
     assert spec is not None
     manway = spec.manway()
     walk = config.walk
-    mission = walk.mission
+    # The first walk, from the start, is the paper's approach. Every other one ends at a goal
+    # the mission names, often far from the manway, where h_gait would trot: it turns and
+    # steps onto the goal on the crawl (a trot there swayed 10 cm about an inspection point
+    # and bounced 4-5 cm, to 0.9 cm under the tray above; with other physics the arm
+    # touched that tray).
+    mission = walk.mission if start is not None else replace(walk.mission, crawl_from="turn")
     if start is None:
         x, y = manway.to_world(np.array([-0.5 * manway.size_x - 0.3, 0.0]))
         start = StartConfig((float(x), float(y)), manway.yaw)
