@@ -13,6 +13,7 @@ import types
 import typing
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -21,8 +22,10 @@ from hypothesis import strategies as st
 from manway.config import from_dict
 from manway.controller import ControllerConfig
 from manway.errors import ConfigError
-from manway.experiments import EXPERIMENTS, run
+from manway.experiments import EXPERIMENTS, descent, run
 from manway.experiments.result import RunResult
+from manway.geometry import TRAY_SPACING_M
+from manway.transition import library
 
 #: Any TOML-like value (and None, which TOML has not but a caller's dict may).
 GARBAGE = st.one_of(
@@ -92,10 +95,22 @@ def test_any_table_loads_or_is_a_config_error(kind: str, data) -> None:
     if data.draw(st.booleans()):
         table["experiment"] = kind
     try:
-        config = from_dict(schema, table)
+        # A valid spacing without a shipped plan is solved when a column file loads (1-2 min
+        # a plan, tests/transition and the campaign's plan library test that): here the
+        # solve stands refused, so that a draw of one costs nothing.
+        with mock.patch.object(descent, "plan_for_spacing", side_effect=_no_solve):
+            config = from_dict(schema, table)
     except ConfigError:
         return
     assert isinstance(config, schema)
+
+
+def _no_solve(direction: str, spacing_m: float, tray_above: bool = False):
+    """The library's plan at the shipped spacing (shipped, at the top and below it); a
+    ConfigError at any other, where it would be solved."""
+    if abs(spacing_m - TRAY_SPACING_M) > 1e-9:
+        raise ConfigError(f"spacing_m = {spacing_m}: its plans would be solved")
+    return library.plan_for_spacing(direction, spacing_m, tray_above=tray_above)
 
 
 @settings(
