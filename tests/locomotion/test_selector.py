@@ -74,6 +74,10 @@ def test_switches_happen_only_with_all_feet_down(sequence):
         k = int(np.searchsorted(t, d.t - 1e-9))
         assert refs[k - 1].gait == d.from_gait and refs[k].gait == d.to_gait
         assert refs[k].all_in_contact and refs[k + 1].all_in_contact  # the new gait starts down
+        if d.to_gait == "trot":
+            # From a crawl at rest, never in the middle of a body shift.
+            assert not np.any(refs[k - 1].base_velocity_world) and refs[k - 1].base_yaw_rate == 0
+            assert not np.any(refs[k].base_velocity_world)
     # trot -> crawl right away (next double support); crawl -> trot after the 0.5 s dwell.
     assert 2.0 <= switches[0].t < 2.0 + 0.5 * loco.gaits["trot"].config.period_s
     assert switches[1].t >= 6.5

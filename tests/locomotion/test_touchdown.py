@@ -68,7 +68,8 @@ def test_trot_late_foot_stays_in_swing_and_searches_down():
     refs, measured, _ = rollout_on_ground(loco, TROT, 0.6, _offset("FR", -0.02), dt=DT)
     i = FEET.index("FR")
     first = _first_touchdown(loco, "FR")
-    after = [k for k, r in enumerate(refs) if r.t >= first.t_touchdown - 1e-9]
+    # Past the curve's end (the tick at it, within rounding, still evaluates the curve).
+    after = [k for k, r in enumerate(refs) if r.t > first.t_touchdown + 1e-9]
     found = next(k for k in after if refs[k].in_contact[i])
     searching = range(after[0], found)
     # 2 cm at the search speed, within the tolerance of the detection and a tick.
@@ -117,6 +118,68 @@ def test_trot_search_holds_at_its_depth_until_the_other_pair_lifts_off():
     assert max(int((~ref.in_contact).sum()) for ref in refs) == 2
 
 
+def _crawl_requested_during_second_fr_swing(touchdown: TouchdownConfig, ground_dz: float):
+    """A trot at 0.3 m/s whose FR foot finds ground ``ground_dz`` lower from its second swing
+    on, the crawl requested (h_gait < 0 past a base x) in the middle of that swing."""
+    plain = Locomotion(trot=TrotConfig(touchdown=touchdown))
+    plain_refs, _, _ = rollout_on_ground(plain, TROT, 1.0, np.zeros(4), dt=DT)
+    second = [r for r in plain.touchdowns if r.foot == "FR"][1]
+    mid = 0.5 * (second.t_liftoff + second.t_touchdown)
+    x_request = next(r for r in plain_refs if r.t >= mid).base_position_world[0]
+    loco = Locomotion(trot=TrotConfig(touchdown=touchdown))
+    refs, measured, _ = rollout_on_ground(
+        loco,
+        TROT,
+        1.2,
+        _offset("FR", ground_dz),
+        h_gait=lambda p: -1.0 if p[0] >= x_request else 1.0,
+        dt=DT,
+        offset_from_s=second.t_liftoff,
+    )
+    return loco, refs, measured, second
+
+
+@pytest.mark.parametrize(
+    ("ground_dz", "found"),
+    [(-0.03, True), (-0.10, False)],
+    ids=["found-after-the-double-support", "never-found"],
+)
+def test_a_pending_crawl_holds_the_trot_down_until_a_late_foot_lands(ground_dz, found):
+    """FR lands late, past the double support (a 0.3 m/s search, 3 cm lower; or a hole):
+    while the crawl is pending the other pair does not lift off, so the crawl takes over from
+    four feet down: when FR is found, or at the search's timeout, FR in stance where the
+    search got to. On the schedule alone FR would be handed over in the air."""
+    touchdown = TouchdownConfig(search_speed_mps=0.3)
+    loco, refs, measured, second = _crawl_requested_during_second_fr_swing(touchdown, ground_dz)
+    (request,) = [d for d in loco.log if d.event == "request"]
+    (switch,) = loco.selector.switches
+    assert second.t_liftoff < request.t < second.t_touchdown
+    assert (switch.from_gait, switch.to_gait) == ("trot", "crawl")
+    fr, fl, rr = (FEET.index(f) for f in ("FR", "FL", "RR"))
+    t = np.array([r.t for r in refs])
+    held = np.flatnonzero((t >= second.t_touchdown) & (t < switch.t))
+    held_s = len(held) * DT
+    double_support = TrotConfig().double_support_s
+    if found:
+        expected = (-ground_dz - TOLERANCE) / touchdown.search_speed_mps
+        assert held_s == pytest.approx(expected, abs=2.5 * DT)
+    else:
+        assert held_s == pytest.approx(touchdown.search_timeout_s, abs=1.5 * DT)
+    assert held_s > double_support + 5 * DT  # past the schedule's lift-off of FL and RR
+    for k in held:
+        assert not refs[k].in_contact[fr]
+        assert refs[k].in_contact[fl] and refs[k].in_contact[rr]
+    k = int(np.searchsorted(t, switch.t - 1e-9))
+    assert refs[k].gait == "crawl" and refs[k].all_in_contact
+    stance = refs[k].foot_position_world[fr]
+    np.testing.assert_allclose(stance[:2], measured[k - 1, fr, :2], atol=1e-9)
+    if found:
+        assert stance[2] == pytest.approx(RADIUS + ground_dz, abs=TOLERANCE)
+    else:
+        assert stance[2] == pytest.approx(RADIUS - touchdown.search_depth_m, abs=1e-9)
+    assert max(int((~r.in_contact).sum()) for r in refs) == 2
+
+
 def test_trot_early_foot_goes_to_stance_on_the_higher_ground():
     loco = _trot()
     refs, measured, _ = rollout_on_ground(loco, TROT, 0.6, _offset("FR", 0.02), dt=DT)
@@ -139,7 +202,8 @@ def test_crawl_late_foot_holds_the_next_step_back():
     refs, measured, _ = rollout_on_ground(loco, CRAWL, 1.2, _offset("FL", -0.02), h_gait=-1.0)
     i = FEET.index("FL")
     first = _first_touchdown(loco, "FL")
-    after = [k for k, r in enumerate(refs) if r.t >= first.t_touchdown - 1e-9]
+    # Past the curve's end (the tick at it, within rounding, still evaluates the curve).
+    after = [k for k, r in enumerate(refs) if r.t > first.t_touchdown + 1e-9]
     found = next(k for k in after if refs[k].in_contact[i])
     expected_s = (0.02 - TOLERANCE) / TOUCHDOWN.search_speed_mps
     assert (found - after[0]) * DT == pytest.approx(expected_s, abs=2.5 * DT)

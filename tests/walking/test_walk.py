@@ -285,11 +285,17 @@ def test_gait_switches_happen_at_all_feet_down(switching, record_property) -> No
     )
     assert [(d.from_gait, d.to_gait) for d in switches] == [("trot", "crawl"), ("crawl", "trot")]
     trot_to_crawl, crawl_to_trot = switches
-    # Each switch waits at most for the running gait's swing to end: the crawl is requested at
-    # once, the trot after the selector's dwell.
-    assert CRAWL_FROM_S <= trot_to_crawl.t <= CRAWL_FROM_S + TrotConfig().swing_duration_s + 1e-3
+    # The crawl is requested at once and waits at most for the trot's swing to end and its late
+    # feet to land (held down for them up to the search's timeout); the trot is requested after
+    # the selector's dwell and waits at most one crawl step, for the crawl at rest.
+    trot = TrotConfig()
+    late = trot.swing_duration_s + trot.touchdown.search_timeout_s
+    assert CRAWL_FROM_S <= trot_to_crawl.t <= CRAWL_FROM_S + late + 1e-3
     requested = TROT_FROM_S + ControllerConfig().selector.dwell_s
-    assert requested <= crawl_to_trot.t <= requested + CrawlConfig().swing_duration_s + 1e-3
+    assert requested <= crawl_to_trot.t <= requested + CrawlConfig().step_duration_s + 1e-3
+    # The crawl takes over on four feet that are on the tray, not on one still in the air.
+    k = int(np.searchsorted(a["t"], trot_to_crawl.t - 1e-9))
+    assert a["actual_contact"][k].all(), a["actual_contact"][k]
     # The logged gait changes exactly at the switch ticks, each with all four feet planned down.
     np.testing.assert_allclose(a["t"][changed], [d.t for d in switches], atol=1e-9)
     for k, d in zip(changed, switches, strict=True):

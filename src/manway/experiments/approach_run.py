@@ -123,12 +123,7 @@ class _ApproachScorer:
         # The crawl is at rest only once it stands: between two of its steps its base stops
         # too, swayed several cm into the next support triangle, and a rest judged there sent
         # the mission back to ``final`` from wherever the sway had put it, over and over.
-        self._at_rest = bool(
-            ref.all_in_contact
-            and not np.any(ref.base_velocity_world[:2])
-            and ref.base_yaw_rate == 0.0
-            and (ref.gait != "crawl" or ref.phase == "stand")
-        )
+        self._at_rest = ref.at_rest and (ref.gait != "crawl" or ref.phase == "stand")
         feet = self.robot.foot_positions(truth.q)
         # A foot whose centre sinks below the tray surface over the hole has stepped into the
         # manway even if it never touches anything (it hangs in the hole): once per entry.

@@ -320,9 +320,7 @@ class _GatherEnd:
         # At rest on the stand's point: the first tick of the shift there (``shift_stand``)
         # is also at rest, at the end of the last swing, with the base still swayed 2-5 cm
         # into that step's triangle.
-        self._at_rest = bool(
-            ref.all_in_contact and not np.any(ref.base_velocity_world[:2]) and ref.phase == "stand"
-        )
+        self._at_rest = ref.at_rest and ref.phase == "stand"
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
         if self.complete():
@@ -341,12 +339,7 @@ class _StandEnd:
         self, tick: int, observation: Observation, info: Any, plant: MuJoCoPlant
     ) -> None:
         ref = info.reference
-        self._at_rest = bool(
-            ref.gait == "crawl"
-            and ref.phase == "stand"
-            and ref.all_in_contact
-            and not np.any(ref.base_velocity_world[:2])
-        )
+        self._at_rest = ref.gait == "crawl" and ref.phase == "stand" and ref.at_rest
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
         if self._at_rest and self.crawl.standing:

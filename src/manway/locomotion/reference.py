@@ -218,6 +218,14 @@ class GaitReference:
         return all(self.in_contact.tolist())
 
     @property
+    def at_rest(self) -> bool:
+        """True if every foot is planned in contact and the base reference is still (no
+        velocity, no yaw rate): the crawl between two steps or standing, a trot's start."""
+        return (
+            self.all_in_contact and not np.any(self.base_velocity_world) and not self.base_yaw_rate
+        )
+
+    @property
     def swing_feet(self) -> tuple[str, ...]:
         """Names of the feet in swing."""
         return tuple(foot for foot, c in zip(FEET, self.in_contact, strict=True) if not c)

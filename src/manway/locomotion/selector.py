@@ -8,7 +8,20 @@ instant:
 - the crawl is requested as soon as h_gait < 0 (the unsafe side wins at once);
 - the trot is requested again only after h_gait >= delta has held for dwell_s without a break;
 - a requested change is carried out at the first tick at which the running gait has all four
-  feet planned in contact: a trot double support or a crawl body shift.
+  feet planned in contact, as its detected contacts have it (a late foot is still in swing):
+  to the crawl, a trot double support; to the trot, only a crawl at rest (between two of its
+  steps, or standing), never in the middle of a body shift. While a change to the crawl is
+  pending, the trot holds its next lift-off for a late foot of the pair that has just swung
+  (:attr:`Trot.hold_for_landing`, at most the search timeout), so that four feet do come down.
+
+Why the running gait keeps acting on detected contact while a change is pending: on the
+schedule alone a foot that had not yet landed (10 cm short of its target, the trot at speed)
+was handed to the crawl as a stance foot, so the crawl's support triangles held a foot in the
+air and it tipped over; and on detected contact alone, a trot whose feet all land late (a
+heavy, slow scene) never had four feet down in its double supports, and trotted on into
+the crawl's region. Why the trot waits for a crawl at rest: a shift sways the base at up
+to 0.5 m/s into the next support triangle, and a trot started in one carried that sway into its
+first diagonal swing and fell (both in randomized campaigns, docs/campaign.md).
 
 The new gait takes over the old one's reference at that tick (base pose, velocity and
 acceleration, foot positions), so the references stay continuous across the switch.
@@ -147,8 +160,9 @@ class Locomotion:
         arm_pose: str = "stowed",
     ) -> None:
         self.selector = GaitSelector(selector)
+        self._trot = Trot(trot, geometry, replan)
         self.gaits: dict[str, Gait] = {
-            "trot": Trot(trot, geometry, replan),
+            "trot": self._trot,
             "crawl": Crawl(crawl, geometry, replan, arm_pose),
         }
         self._started = False
@@ -213,13 +227,11 @@ class Locomotion:
             self.gaits[self.gait].start(standing)
             self._started = True
         desired = self.selector.update(t, h)
-        # A pending change waits for the schedule's all-feet-down instant, not for a late foot:
-        # until it happens the running gait follows its schedule alone.
-        running_contact = contact if desired == self.gait else None
-        reference = self.gaits[self.gait].step(
-            t, command, state, foot_positions_world, running_contact
-        )
-        if desired != self.gait and reference.all_in_contact:
+        self._trot.hold_for_landing = desired != self.gait
+        reference = self.gaits[self.gait].step(t, command, state, foot_positions_world, contact)
+        if desired != self.gait and (
+            reference.at_rest if desired == "trot" else reference.all_in_contact
+        ):
             self.gaits[desired].start(reference)
             self.selector.switch(t, h)
             reference = self.gaits[desired].step(t, command, state, foot_positions_world, contact)

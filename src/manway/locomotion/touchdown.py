@@ -61,7 +61,7 @@ class TouchdownConfig:
 
     Defaults: in closed loop a swinging foot ends its curve some 2 cm behind its reference (the
     QP tracks the legs without a feed-forward), so most touchdowns are late by that; a
-    reference that goes on down at 1 m/s pulls the foot to the ground within the trot's 45 ms
+    reference that goes on down at 1 m/s pulls the foot to the ground within the trot's 67.5 ms
     double support (0.5 m/s does not: the foot follows at its own ~0.45 m/s), below the swing
     curve's own peak vertical speed (~1.5 m/s). 4 cm covers twice the tray unevenness the
     gaits are meant to absorb. The trot's swing curve is 2 cm above its touchdown at 0.82 of

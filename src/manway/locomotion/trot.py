@@ -84,14 +84,22 @@ class TrotConfig:
     touchdown: what a late or an early detected touchdown does; a late foot searches at most
         until the other pair lifts off.
 
-    Defaults: T = 0.45 s and D = 0.6 give 0.18 s swings, 0.27 s stances and 45 ms double
+    Defaults: T = 0.45 s and D = 0.65 give 0.1575 s swings, 0.29 s stances and 67.5 ms double
     supports; a 0.07 m apex clears tray edges and small obstacles, and the swing's peak vertical
-    acceleration (5.77 h / (T_sw / 2)^2, about 50 m/s^2) stays within what the A1's light legs
+    acceleration (5.77 h / (T_sw / 2)^2, about 65 m/s^2) stays within what the A1's light legs
     track at a 1 kHz whole-body QP. At 0.3 m/s the foot moves +-4 cm about the hip point.
+    Why D = 0.65 and not 0.6 (45 ms double supports): a swinging foot ends its curve some 2 cm
+    behind its reference and lands late, searching down; walking sideways, the landing pair
+    had not yet touched when the other pair lifted off, the robot was for a moment on no pair,
+    and the base swayed +-0.25 m/s and bounced 5 cm: at 0.35 m/s sideways with the arm stowed,
+    from 0.15 m/s with the arm low, whose CoM is 18 mm further forward (on the estimator and the
+    ideal state alike). With D = 0.65 both walk 0.3 m/s sideways within +-0.04 m/s, under a
+    2.5 kg payload, a 2 cm CoM offset or a lighter robot too; D = 0.7 sways more again (its
+    swings are faster still) (docs/locomotion.md, "Trot").
     """
 
     period_s: float = 0.45
-    duty_factor: float = 0.6
+    duty_factor: float = 0.65
     swing_height_m: float = 0.07
     raibert: RaibertConfig = field(default_factory=RaibertConfig)
     max_speed_mps: float = 0.5
@@ -148,6 +156,12 @@ class Trot:
 
     Attributes:
         touchdowns: every planned touchdown, planned and re-planned (x, y), in planning order.
+        hold_for_landing: while True, a pair does not lift off while a foot of the other pair
+            is still searching for the ground, at most ``touchdown.search_timeout_s`` after its
+            curve ended (then that foot is in stance as planned): that pair skips its swing,
+            and the trot has all four feet down once the late foot lands. :class:`Locomotion`
+            sets it while a change to the crawl is pending, which takes over only from four
+            feet on the ground.
     """
 
     name = "trot"
@@ -163,6 +177,7 @@ class Trot:
         self.replan = replan
         self.touchdowns: list[TouchdownRecord] = []
         self._neutral = {foot: self.geometry.neutral_xy_trunk(foot) for foot in FEET}
+        self.hold_for_landing = False
         self._started = False
 
     def start(self, previous: GaitReference) -> None:
@@ -185,6 +200,8 @@ class Trot:
         self._stance = previous.foot_position_world.copy()
         self._swing: dict[int, SwingTrajectory] = {}
         self._swing_id: list[int | None] = [None] * len(FEET)
+        # The swings (2 cycle + pair) held on the ground for the other pair's late foot.
+        self._held: set[int] = set()
         # Feet whose swing curve ended with no contact detected, searching down for the ground.
         self._searching = [False] * len(FEET)
         self._search = GroundSearch(self.config.touchdown, len(FEET))
@@ -262,6 +279,16 @@ class Trot:
         liftoffs = [j * 0.5 * period + p.double_support_s for j in range(len(TROT_PAIRS))]
         pairs_swinging = [lo <= u < lo + p.swing_duration_s for lo in liftoffs]
         for j, pair in enumerate(TROT_PAIRS):
+            swing_id = 2 * cycle + j
+            if pairs_swinging[j] and (
+                swing_id in self._held
+                or self.hold_for_landing
+                and self._swing_id[FEET.index(pair[0])] != swing_id
+                and self._searching_pair(TROT_PAIRS[1 - j], t)
+            ):
+                self._held.add(swing_id)
+                pairs_swinging[j] = False
+        for j, pair in enumerate(TROT_PAIRS):
             liftoff, swinging = liftoffs[j], pairs_swinging[j]
             if swinging:
                 phase = f"swing_{pair[0]}_{pair[1]}"
@@ -320,9 +347,10 @@ class Trot:
                     ):
                         self._land(i, late_stance(p.touchdown, feet_measured[i], swing.end_world))
                         positions[i] = self._stance[i]
-                    elif pairs_swinging[1 - j]:
-                        # The other pair lifts off: the search ends, the foot is in stance as
-                        # planned, its reference where the search has got to.
+                    elif pairs_swinging[1 - j] or t - swing.t_end >= p.touchdown.search_timeout_s:
+                        # The other pair lifts off (or, held for this foot, the search timed
+                        # out): the search ends, the foot is in stance as planned, its
+                        # reference where the search has got to.
                         self._land(i, np.array([*feet_measured[i, :2], swing.end_world[2] - depth]))
                         positions[i] = self._stance[i]
                     else:
@@ -351,6 +379,15 @@ class Trot:
             foot_acceleration_world=accelerations,
             touchdown_world=touchdown,
         )
+
+    def _searching_pair(self, pair: tuple[str, str], t: float) -> bool:
+        """A foot of ``pair`` has ended its curve without landing, within the search timeout."""
+        timeout = self.config.touchdown.search_timeout_s
+        for foot in pair:
+            swing = self._swing.get(FEET.index(foot))
+            if swing is not None and swing.t_end <= t < swing.t_end + timeout:
+                return True
+        return False
 
     def _land(self, i: int, measured_world: np.ndarray) -> None:
         """Foot i found the ground at ``measured_world`` (3,): its stance from now on."""
