@@ -41,6 +41,8 @@ def _first_touchdown(plan, contact):
         ("debounce_ticks", 2.5),
         ("settle_s", -0.1),
         ("settle_s", float("inf")),
+        ("max_stop_m", 0.0),
+        ("max_stop_m", float("nan")),
     ],
 )
 def test_config_rejects_bad_values(field, value):
@@ -224,3 +226,80 @@ def test_settle_blends_from_the_first_measurement_to_the_plan_start(robot, plan)
     # The blend ends on the plan's start, and the clock then runs from it.
     assert tick.index == 1
     np.testing.assert_allclose(bases[100], plan.q[1, :3], atol=1e-12)
+
+
+def _touchdown_of(plan, contacts):
+    """The sample where exactly ``contacts`` touch down."""
+    wanted = np.isin(CONTACT_POINTS, contacts)
+    arrivals = plan.active[1:] & ~plan.active[:-1]
+    return int(np.flatnonzero((arrivals == wanted).all(axis=1))[0]) + 1
+
+
+def test_only_a_touchdown_its_supports_cannot_stop_the_plan_before_is_caught(robot, plan):
+    """The down plan's rear feet land while the trunk moves at 0.45 m/s on two stretched front
+    legs and the roller: that stop takes centimetres. The roller and the front feet land with
+    the trunk nearly still: a stop there takes under a millimetre."""
+    tracker = PlanTracker(robot, plan)
+    rear = _touchdown_of(plan, ["RR", "RL"])
+    assert np.flatnonzero(tracker.caught).tolist() == [rear]
+    assert tracker.stop_distance_m[rear] > 0.05
+    for contacts in (["roller"], ["FR", "FL"]):
+        assert tracker.stop_distance_m[_touchdown_of(plan, contacts)] < 2e-3
+    assert np.isnan(tracker.stop_distance_m[rear - 1])
+    # A bound above every stop catches none: each touch-down is waited for.
+    generous = PlanTracker(robot, plan, TrackingConfig(max_stop_m=1.0))
+    assert not generous.caught.any()
+
+
+def _to_caught_touchdown(robot, plan, config=TrackingConfig()):
+    tracker = PlanTracker(robot, plan, config)
+    rear = _touchdown_of(plan, ["RR", "RL"])
+    while tracker.index < rear - 1:
+        # Every earlier touch-down seen as planned (the clock waits out its debounce).
+        i = tracker.index
+        tracker.step(_observed(_state(plan, i), plan.active[i] | plan.active[i + 1]))
+    return tracker, rear
+
+
+def test_a_late_contact_at_a_caught_touchdown_keeps_the_clock_and_the_supports(robot, plan):
+    """The rear feet not seen at their caught touch-down: the clock runs on, the rear feet stay
+    out of stance and are probed down, the roller the plan lifts then stays in stance; once
+    they are seen they join the stance, and the roller leaves it."""
+    tracker, rear = _to_caught_touchdown(robot, plan)
+    feet = [CONTACT_POINTS.index(f) for f in ("RR", "RL")]
+    roller = CONTACT_POINTS.index("roller")
+    blind = plan.active[rear - 1].copy()
+    waited = tracker.waited_s
+    drop = []
+    for i in range(rear - 1, rear + 99):
+        _, tick = tracker.step(_observed(_state(plan, i), blind))
+        assert tick.index == i + 1 and not tick.waiting and tick.late == ("RR", "RL")
+        assert tick.stance[roller] and not tick.stance[feet].any() and tick.stance[:2].all()
+        robot.forward(tick.q_d)
+        probed = robot.data.oMf[robot.foot_frames[2]].translation[2]
+        robot.forward(plan.q[tick.index])
+        drop.append(robot.data.oMf[robot.foot_frames[2]].translation[2] - probed)
+    # The probe lowers them at its speed, the clock running (100 ticks: 5 mm).
+    assert drop[-1] == pytest.approx(100 * 1e-3 * 0.05, rel=0.1)
+    assert tracker.late_s == pytest.approx(0.1, abs=1.5e-3) and tracker.waited_s == waited
+    assert tracker.planned_contact[feet].all()
+    seen = blind.copy()
+    seen[feet] = True
+    for _ in range(TrackingConfig().debounce_ticks):
+        i = tracker.index
+        _, tick = tracker.step(_observed(_state(plan, i), seen))
+    assert not tick.late
+    np.testing.assert_array_equal(tick.stance, plan.active[tick.index])
+    assert not tick.stance[roller]
+
+
+def test_a_late_contact_that_never_lands_times_out_and_holds(robot, plan):
+    tracker, rear = _to_caught_touchdown(robot, plan, TrackingConfig(max_wait_s=0.05))
+    blind = plan.active[rear - 1]
+    for i in range(rear - 1, rear + 60):
+        _, tick = tracker.step(_observed(_state(plan, i), blind))
+    assert tracker.timed_out == "RR"
+    held = tick.index
+    for _ in range(5):
+        _, tick = tracker.step(_observed(_state(plan, held), blind))
+    assert tick.index == held

@@ -34,6 +34,9 @@ def test_down_through_the_cli(tmp_path):
     )
     metrics = json.loads((out / "metrics.json").read_text())
     check_tracked(metrics, "down")
+    # The rear feet's touch-down is caught, not waited for: a clock stopped there let the trunk
+    # run on 2.8 cm off the plan.
+    assert metrics["max_base_position_error_m"] < 0.02
     assert (out / "fig6.png").stat().st_size > 10_000
     assert metrics["config"]["direction"] == "down"
 

@@ -156,4 +156,6 @@ def check_tracked(metrics: dict, direction: str) -> None:
     assert metrics["qp_failures"] == 0
     # The clock waits for touch-downs, but not for long: the plan is tracked, not replaced.
     assert metrics["waited_for_touchdown_s"] < 1.0
+    # A caught touch-down's late contact lands soon, with the clock running.
+    assert metrics["late_touchdown_s"] < 0.5
     assert metrics["duration_s"] == pytest.approx(8.0 + metrics["waited_for_touchdown_s"], abs=0.01)

@@ -27,7 +27,8 @@ for a mission that arrives at the plan's start by other means
   ``clearance_every_ms``. The feet and the roller stand on those plates, so their distance is
   zero whenever they do;
 - ``max_torque_ratio``: the largest |tau| / limit the drivers applied; the duration (simulated
-  and wall clock) and the time the plan clock waited for touch-downs.
+  and wall clock), the time the plan clock waited for touch-downs, and the time a caught
+  touch-down's contact was late (the clock running on: ``late_touchdown_s``).
 """
 
 from __future__ import annotations
@@ -484,6 +485,7 @@ def transition_metrics(
         "qp_failures": int(np.sum(~a["wbc_ok"])),
         "qp_failures_max_consecutive": _longest_run(~a["wbc_ok"]),
         "waited_for_touchdown_s": float(tracker.waited_s),
+        "late_touchdown_s": float(tracker.late_s),
         "duration_s": _transition_time(a["t"], idx, plan),
         "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,
         "plan_duration_s": plan.duration_s,

@@ -13,6 +13,16 @@ model work on the simulated robot:
   consecutive ticks). While
   it waits, nothing else changes: the contacts planned to lift off at the same instant stay in
   stance, so the robot never lifts a support before the next one carries weight.
+- **Caught touch-downs run on.** Where the supports held before a touch-down cannot stop the
+  plan's motion within ``max_stop_m`` (the down plan moves the trunk at 0.45 m/s as its rear
+  feet land, held by two stretched front legs and the frictionless roller: it ran on 2-5 cm
+  off a stopped clock, towards the manway's edges), stopping the clock is not a safe state.
+  There the clock runs on; a contact not yet detected stays out of stance and is probed down
+  (a *late* contact), and the supports planned to lift off at that instant stay in stance until
+  it is detected. Which touch-downs these are is decided once, at construction
+  (:attr:`PlanTracker.caught`): the whole-body QP, on the plan's state before the touch-down
+  with its supports and a stop as its task, gives the trunk's deceleration a, and the
+  stopping distance is |v|^2 / 2a.
 - **Probing.** While the clock waits, the waiting contact point's reference moves down
   (world -z) at ``probe_speed_mps``, so a foot or roller that stopped a few mm short of the
   tray (tracking error) reaches it. The move is mapped to the limb's joints by a damped
@@ -47,7 +57,7 @@ from manway.errors import CommandError, ConfigError
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, ROLLER
 from manway.transition.plan_file import TransitionPlan
-from manway.types import MotorCommand, Observation
+from manway.types import MotorCommand, Observation, RobotState
 
 __all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_corrections"]
 
@@ -68,6 +78,9 @@ class TrackingConfig:
     release_tau_s: time constant of the latch correction's decay after lift-off, s.
     damping_m: damping of the limb's least-squares step, m (keeps it bounded near a
         singular leg, e.g. a straight knee).
+    max_stop_m: the longest stopping distance of the plan's trunk, before a touch-down, at
+        which a late contact stops the clock, m; beyond it the clock runs on (a caught
+        touch-down, see the module docstring).
     settle_s: before the clock starts, the reference moves from the robot's first measured
         configuration to the plan's first sample over this long (a minimum-jerk blend on the
         configuration manifold), s (>= 0): for a robot that starts near, not at, the plan's
@@ -81,6 +94,7 @@ class TrackingConfig:
     debounce_ticks: int = 3
     release_tau_s: float = 0.15
     damping_m: float = 0.01
+    max_stop_m: float = 0.01
     settle_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -105,6 +119,8 @@ class TrackerTick:
 
     index: plan sample tracked. stance: (5,) bool, CONTACT_POINTS order. waiting: contacts the clock
     waits for (names, empty when running). q_d: the corrected configuration reference (nq,).
+    late: contacts planned down at a caught touch-down and not yet detected (names; the clock
+    runs on).
     """
 
     index: int
@@ -112,6 +128,7 @@ class TrackerTick:
     waiting: tuple[str, ...]
     q_d: np.ndarray
     wbc: WBCResult
+    late: tuple[str, ...] = ()
 
 
 def limb_corrections(
@@ -151,6 +168,10 @@ class PlanTracker:
         timed_out: the contact whose touch-down was waited for longer than ``max_wait_s``
             (empty otherwise). The tracker then holds the pose it waited in.
         waited_s: total time the clock stood still, s.
+        late_s: total time a caught touch-down's contact was late (the clock running), s.
+        caught: (n_samples,) bool, the samples whose touch-down the clock does not wait for.
+        stop_distance_m: the trunk's stopping distance before each touch-down, m, by sample
+            (NaN where no contact touches down).
     """
 
     def __init__(
@@ -171,6 +192,8 @@ class PlanTracker:
         self._decay = math.exp(-plan.dt / config.release_tau_s)
         self._max_wait_ticks = int(math.ceil(config.max_wait_s / plan.dt))
         self._settle_ticks = int(round(config.settle_s / plan.dt))
+        self.stop_distance_m = self._stop_distances()
+        self.caught = self.stop_distance_m > config.max_stop_m
         self.reset()
 
     def reset(self) -> None:
@@ -179,7 +202,11 @@ class PlanTracker:
         self.done = False
         self.timed_out = ""
         self.waited_s = 0.0
+        self.late_s = 0.0
         self._stance = self.plan.active[0].copy()
+        self._late = np.zeros(_N, dtype=bool)
+        self._kept = np.zeros(_N, dtype=bool)
+        self._late_ticks = 0
         self._seen = np.zeros(_N, dtype=int)
         self._latch = np.full((_N, 3), np.nan)
         self._correction = [np.zeros(len(limb)) for limb in self._limbs]
@@ -193,9 +220,10 @@ class PlanTracker:
     @property
     def planned_contact(self) -> np.ndarray:
         """The contacts the plan expects now, (5,) bool, CONTACT_POINTS order: those held and
-        those its next sample sets down (the clock waits for them, so they are due)."""
+        those its next sample sets down (the clock waits for them, so they are due), and the
+        late ones."""
         nxt = min(self.index + 1, self.plan.t.size - 1)
-        return self._stance | self.plan.active[nxt]
+        return self._stance | self._late | self.plan.active[nxt]
 
     # ------------------------------------------------------------------------------ tick
     def step(self, observation: Observation) -> tuple[MotorCommand, TrackerTick]:
@@ -221,6 +249,7 @@ class PlanTracker:
             self._settle_from = state.q.copy()
         settle_tick = self._settled_ticks
         settling = settle_tick < self._settle_ticks
+        self._land_late(down)
         waiting = self._advance(down)
         i = self.index
         moving = waiting.size == 0 and not self.done and not settling
@@ -234,7 +263,8 @@ class PlanTracker:
         result = self.wbc.solve(state, q_d, v_d, self._stance, qdd_ff=qdd_ff)
         motor = self.integrator.step(state, result.qdd, result.tau)
         names = tuple(CONTACT_POINTS[c] for c in waiting)
-        return motor, TrackerTick(i, self._stance.copy(), names, q_d, result)
+        late = tuple(CONTACT_POINTS[c] for c in np.flatnonzero(self._late))
+        return motor, TrackerTick(i, self._stance.copy(), names, q_d, result, late)
 
     def _advance(self, down: np.ndarray) -> np.ndarray:
         """Move the plan clock one sample unless a planned touch-down is not yet detected.
@@ -248,9 +278,9 @@ class PlanTracker:
             self.done = True
             return np.zeros(0, dtype=int)
         nxt = self.index + 1
-        arriving = np.flatnonzero(plan.active[nxt] & ~self._stance)
+        arriving = np.flatnonzero(plan.active[nxt] & ~plan.active[self.index])
         missing = arriving[~down[arriving]]
-        if missing.size and not self.timed_out:
+        if missing.size and not self.timed_out and not self.caught[nxt]:
             self._wait_ticks += 1
             self.waited_s += plan.dt
             self._probe[missing] += self.config.probe_speed_mps * plan.dt
@@ -261,11 +291,63 @@ class PlanTracker:
             return missing
         self._wait_ticks = 0
         self.index = nxt
-        leaving = self._stance & ~plan.active[nxt]
-        self._latch[leaving] = np.nan
-        self._probe[leaving] = 0.0
-        self._stance = plan.active[nxt].copy()
+        leaving = self._stance & ~plan.active[nxt] & ~self._kept
+        if missing.size:
+            # A caught touch-down, late: the supports it replaces stay until it lands.
+            self._late[missing] = True
+            self._kept |= leaving
+            leaving[:] = False
+        self._release(leaving)
+        self._stance = (plan.active[nxt] & ~self._late) | self._kept
         return np.zeros(0, dtype=int)
+
+    def _land_late(self, down: np.ndarray) -> None:
+        """Late contacts join the stance once detected (the probe moves the others down); with
+        none late any more, the supports kept for them are released."""
+        if not self._late.any():
+            return
+        landed = self._late & down
+        self._late &= ~down
+        self._stance |= landed & self.plan.active[self.index]
+        if self._late.any():
+            self._late_ticks += 1
+            self.late_s += self.plan.dt
+            self._probe[self._late] += self.config.probe_speed_mps * self.plan.dt
+            if self._late_ticks > self._max_wait_ticks and not self.timed_out:
+                self.timed_out = CONTACT_POINTS[int(np.flatnonzero(self._late)[0])]
+            return
+        self._late_ticks = 0
+        released = self._kept & ~self.plan.active[self.index]
+        self._release(released)
+        self._stance &= ~released
+        self._kept[:] = False
+
+    def _release(self, contacts: np.ndarray) -> None:
+        """Forget the latch and the probe of contacts that leave the stance."""
+        self._latch[contacts] = np.nan
+        self._probe[contacts] = 0.0
+
+    def _stop_distances(self) -> np.ndarray:
+        """The trunk's stopping distance before each touch-down (see the module docstring), m,
+        by sample; NaN where none touches down."""
+        plan, robot = self.plan, self.robot
+        distances = np.full(plan.t.size, np.nan)
+        touchdowns = np.flatnonzero((plan.active[1:] & ~plan.active[:-1]).any(axis=1)) + 1
+        for n in touchdowns.tolist():
+            before = n - 1
+            velocity = plan.v[before, :3]
+            speed = float(np.linalg.norm(velocity))
+            state = RobotState(q=plan.q[before].copy(), v=plan.v[before].copy(), t=0.0)
+            stop = self.wbc.solve(state, plan.q[before], np.zeros(robot.nv), plan.active[before])
+            self.wbc.reset()
+            deceleration = -float(stop.qdd[:3] @ velocity) / max(speed, 1e-9)
+            if speed == 0.0:
+                distances[n] = 0.0
+            elif stop.ok and deceleration > 0.0:
+                distances[n] = speed**2 / (2.0 * deceleration)
+            else:
+                distances[n] = math.inf
+        return distances
 
     def _apply_corrections(self, q_d: np.ndarray) -> None:
         """Latch, probe and release corrections of each limb's joints, into q_d (in place).
