@@ -43,9 +43,6 @@ def _first_touchdown(plan, contact):
         ("settle_s", float("inf")),
         ("max_stop_m", 0.0),
         ("max_stop_m", float("nan")),
-        ("ki_base", -1.0),
-        ("ki_base", 16000.0),
-        ("integral_limit_angular_radps2", 0.0),
     ],
 )
 def test_config_rejects_bad_values(field, value):
@@ -306,31 +303,3 @@ def test_a_late_contact_that_never_lands_times_out_and_holds(robot, plan):
     for _ in range(5):
         _, tick = tracker.step(_observed(_state(plan, held), blind))
     assert tick.index == held
-
-
-def test_the_trunk_error_integral_grows_with_the_error_up_to_its_bound(robot, plan):
-    """The trunk held 1 cm low and 0.05 rad nose-down from the plan: the integral is the error
-    times the time, and its feed-forward stops at the configured bounds."""
-    import pinocchio as pin
-
-    offset = np.zeros(robot.nv)
-    offset[[2, 4]] = (-0.01, 0.05)  # base frame: down, and pitched nose-down
-
-    def held_off(tracker):
-        # The tracker moves its clock first: offset from the sample it will track.
-        q = pin.integrate(robot.model, plan.q[tracker.index + 1], offset)
-        return _observed(RobotState(q=q, v=plan.v[tracker.index + 1].copy(), t=0.0), plan.active[0])
-
-    config = TrackingConfig(ki_base=1000.0, integral_limit_linear_mps2=2.0)
-    tracker = PlanTracker(robot, plan, config)
-    for _ in range(100):
-        tracker.step(held_off(tracker))
-    np.testing.assert_allclose(tracker.base_integral, -0.1 * offset[:6], atol=1e-9)
-    for _ in range(1000):
-        tracker.step(held_off(tracker))
-    feed_forward = config.ki_base * tracker.base_integral
-    np.testing.assert_allclose(feed_forward, [0, 0, 2.0, 0, -20.0, 0], atol=1e-9)
-    # Without the gain there is no integral.
-    off = PlanTracker(robot, plan, TrackingConfig(ki_base=0.0))
-    off.step(held_off(off))
-    assert not off.base_integral.any()

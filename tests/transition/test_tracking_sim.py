@@ -92,35 +92,3 @@ def test_trays_two_inches_closer_or_further_apart(tmp_path, direction, change_in
         EXPERIMENTS / f"transition_{direction}.toml", [f"plan='{path}'", "output.video=false"]
     )
     check_tracked(run_transition(config).metrics, direction)
-
-
-def _down_with_a_payload(overrides):
-    """The down plan tracked with 2.9 kg the controller does not know of, at the trunk's front
-    (a campaign's draw): its metrics."""
-    from manway.experiments.transition import column_for, plan_tray, track
-    from manway.sim.ground_truth import SceneTruth
-    from manway.sim.physics import DisturbedPlant, PhysicsConfig, apply_physics
-    from manway.transition import load_default_plan
-    from manway.transition.placement import place_plan
-    from manway.world import build_scene
-
-    path = EXPERIMENTS / "transition_down.toml"
-    config = load_experiment(path, ["output.video=false", *overrides])
-    plan = place_plan(load_default_plan("down"), config.manway.manway())
-    column = column_for(plan)
-    model = build_scene(column)
-    apply_physics(model, PhysicsConfig(payload_kg=2.9, payload_position_m=(0.1, -0.03, 0.05)))
-    plant = DisturbedPlant(model, column)
-    plant.reset(q=plan.q[0])
-    return track(plant, SceneTruth(plant, column, plan_tray(plan)), plan, config).metrics
-
-
-def test_an_unmodelled_payload_is_taken_out_by_the_trunks_error_integral():
-    """Without the integral the payload holds the trunk 0.03 rad off the plan's orientation at
-    the end; with it the error is a fifth of that, and the run still succeeds."""
-    with_integral = _down_with_a_payload([])
-    without = _down_with_a_payload(["tracking.ki_base=0"])
-    assert with_integral["success"] and with_integral["unplanned_collisions"] == 0
-    assert without["final_base_orientation_error_rad"] > 0.025
-    assert with_integral["final_base_orientation_error_rad"] < 0.012
-    assert with_integral["max_base_orientation_error_rad"] < 0.03

@@ -4,7 +4,7 @@ Each 1 ms tick the :class:`PlanTracker` takes the plan's sample at its *plan clo
 q^d = q(s), qdot^d = v(s), qddot_ff = a(s), stance set = active(s), and hands them to
 :class:`~manway.control.wbc.WholeBodyQP` and the
 :class:`~manway.control.impedance.ImpedanceIntegrator` (the same layer 5 the walking controller
-uses). Five things make a plan made for a perfect
+uses). Three things make a plan made for a perfect
 model work on the simulated robot:
 
 - **Contact-guarded switches.** The plan clock advances one sample per tick, except in front
@@ -36,14 +36,6 @@ model work on the simulated robot:
   correction decays with time constant ``release_tau_s`` (no step in the reference). The
   roller rolls and slides on the tray: only its height is latched (which also ends its
   probe, whose depth would otherwise press it into the tray for the whole stance).
-- **Integral action on the trunk.** The QP's model has no payload, and its trunk task is a PD:
-  an unmodelled 2.9 kg at the trunk's front held it 4 degrees nose-down and 1 cm low through a
-  descent, which brought the forearm to 2 mm of the upper tray's edge (the plans keep 9-12 mm).
-  The trunk's pose error (Pinocchio's ``difference``, base frame) is integrated and fed
-  forward as ``ki_base`` times its integral, each component's term bounded
-  (``integral_limit_linear_mps2``, ``integral_limit_angular_radps2``; the integral stops
-  growing at the bound). With the QP's gains, s^3 + k_d s^2 + k_p s + k_i is stable for
-  k_i < k_d k_p; the default's poles are -27.6 and -6.2 +- 4.4j 1/s (damping ratio 0.81).
 
 Conventions: Pinocchio's (see :mod:`manway.robot.conventions`); contact points are the
 ``*_foot_site`` and ``roller_site`` frames (the spheres' centres), in
@@ -89,10 +81,6 @@ class TrackingConfig:
     max_stop_m: the longest stopping distance of the plan's trunk, before a touch-down, at
         which a late contact stops the clock, m; beyond it the clock runs on (a caught
         touch-down, see the module docstring).
-    ki_base: integral gain on the trunk's pose error, 1/s^3 (0: none; < kd * kp of the trunk
-        for stability, checked for both its linear and angular gains).
-    integral_limit_linear_mps2, integral_limit_angular_radps2: the largest magnitude of each
-        component of the integral's feed-forward, m/s^2 and rad/s^2.
     settle_s: before the clock starts, the reference moves from the robot's first measured
         configuration to the plan's first sample over this long (a minimum-jerk blend on the
         configuration manifold), s (>= 0): for a robot that starts near, not at, the plan's
@@ -107,9 +95,6 @@ class TrackingConfig:
     release_tau_s: float = 0.15
     damping_m: float = 0.01
     max_stop_m: float = 0.01
-    ki_base: float = 1600.0
-    integral_limit_linear_mps2: float = 3.0
-    integral_limit_angular_radps2: float = 20.0
     settle_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -119,18 +104,10 @@ class TrackingConfig:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"tracking.{f.name} must be a number. Got {value!r}")
-            # settle_s and ki_base may be 0 (none); every other parameter must be positive.
-            bound = ">= 0" if f.name in ("settle_s", "ki_base") else "> 0"
+            # settle_s may be 0 (no settle); every other parameter must be positive.
+            bound = ">= 0" if f.name == "settle_s" else "> 0"
             if not math.isfinite(value) or value < 0.0 or (value == 0.0 and bound == "> 0"):
                 raise ConfigError(f"tracking.{f.name} must be finite and {bound}. Got {value!r}")
-        w = self.wbc
-        for group in ("linear", "angular"):
-            kp, kd = getattr(w, f"kp_base_{group}"), getattr(w, f"kd_base_{group}")
-            if self.ki_base >= kp * kd:
-                raise ConfigError(
-                    f"tracking.ki_base must be < wbc.kd_base_{group} * wbc.kp_base_{group} = "
-                    f"{kp * kd:g} (the trunk's PID is unstable beyond). Got {self.ki_base!r}"
-                )
         ticks = self.debounce_ticks
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise ConfigError(f"tracking.debounce_ticks must be an integer >= 1. Got {ticks!r}")
@@ -188,7 +165,6 @@ class PlanTracker:
     Attributes:
         index: the plan clock, as a sample index.
         done: the clock has reached the plan's last sample (it then holds it).
-        base_integral: the trunk's integrated pose error, (6,) base frame, m s and rad s.
         timed_out: the contact whose touch-down was waited for longer than ``max_wait_s``
             (empty otherwise). The tracker then holds the pose it waited in.
         waited_s: total time the clock stood still, s.
@@ -216,8 +192,6 @@ class PlanTracker:
         self._decay = math.exp(-plan.dt / config.release_tau_s)
         self._max_wait_ticks = int(math.ceil(config.max_wait_s / plan.dt))
         self._settle_ticks = int(round(config.settle_s / plan.dt))
-        limits = (config.integral_limit_linear_mps2, config.integral_limit_angular_radps2)
-        self._integral_bound = np.repeat(limits, 3) / max(config.ki_base, 1e-12)
         self.stop_distance_m = self._stop_distances()
         self.caught = self.stop_distance_m > config.max_stop_m
         self.reset()
@@ -233,7 +207,6 @@ class PlanTracker:
         self._late = np.zeros(_N, dtype=bool)
         self._kept = np.zeros(_N, dtype=bool)
         self._late_ticks = 0
-        self.base_integral = np.zeros(6)
         self._seen = np.zeros(_N, dtype=int)
         self._latch = np.full((_N, 3), np.nan)
         self._correction = [np.zeros(len(limb)) for limb in self._limbs]
@@ -285,25 +258,13 @@ class PlanTracker:
         else:
             q_d = plan.q[i].copy()
             v_d = plan.v[i].copy() if moving else np.zeros(self.robot.nv)
-        qdd_ff = plan.a[i].copy() if moving else np.zeros(self.robot.nv)
+        qdd_ff = plan.a[i] if moving else None
         self._apply_corrections(q_d)
-        qdd_ff[:6] += self._integrate(state.q, q_d)
         result = self.wbc.solve(state, q_d, v_d, self._stance, qdd_ff=qdd_ff)
         motor = self.integrator.step(state, result.qdd, result.tau)
         names = tuple(CONTACT_POINTS[c] for c in waiting)
         late = tuple(CONTACT_POINTS[c] for c in np.flatnonzero(self._late))
         return motor, TrackerTick(i, self._stance.copy(), names, q_d, result, late)
-
-    def _integrate(self, q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
-        """One step of the trunk's error integral (clamped); its feed-forward, (6,) base frame.
-        A non-finite measurement adds nothing."""
-        if self.config.ki_base == 0.0:
-            return np.zeros(6)
-        error = pin.difference(self.robot.model, q, q_d)[:6]
-        if np.isfinite(error).all():
-            bound = self._integral_bound
-            self.base_integral = np.clip(self.base_integral + error * self.plan.dt, -bound, bound)
-        return self.config.ki_base * self.base_integral
 
     def _advance(self, down: np.ndarray) -> np.ndarray:
         """Move the plan clock one sample unless a planned touch-down is not yet detected.
