@@ -337,16 +337,15 @@ class PlanTracker:
             before = n - 1
             velocity = plan.v[before, :3]
             speed = float(np.linalg.norm(velocity))
+            if speed == 0.0:
+                distances[n] = 0.0
+                continue
             state = RobotState(q=plan.q[before].copy(), v=plan.v[before].copy(), t=0.0)
             stop = self.wbc.solve(state, plan.q[before], np.zeros(robot.nv), plan.active[before])
             self.wbc.reset()
-            deceleration = -float(stop.qdd[:3] @ velocity) / max(speed, 1e-9)
-            if speed == 0.0:
-                distances[n] = 0.0
-            elif stop.ok and deceleration > 0.0:
-                distances[n] = speed**2 / (2.0 * deceleration)
-            else:
-                distances[n] = math.inf
+            deceleration = -float(stop.qdd[:3] @ velocity) / speed
+            ok = stop.ok and deceleration > 0.0
+            distances[n] = speed**2 / (2.0 * deceleration) if ok else math.inf
         return distances
 
     def _apply_corrections(self, q_d: np.ndarray) -> None:
