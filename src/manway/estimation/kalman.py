@@ -9,10 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dposv
 
 from manway.errors import ConfigError, SolveError
 from manway.estimation.attitude import AttitudeConfig, AttitudeFilter
+from manway.estimation.kalman_step import NOISE_FIELDS, kalman_step
 from manway.robot import FOOT_RADIUS_M, RobotModel
 from manway.robot.conventions import base_rotation
 from manway.robot.names import FEET
@@ -23,12 +23,6 @@ from manway.validation import finite_array, positive
 __all__ = ["Estimate", "EstimatorConfig", "StateEstimator"]
 
 _N = 6 + 3 * len(FEET)
-_GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    """[w]x, with [w]x b = w x b (numpy's cross costs ten times more per call)."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 def _largest_eigenvalue(a: list[list[float]]) -> float:
@@ -158,29 +152,40 @@ class StateEstimator:
         self._q_fixed = pin.neutral(self._model)
         self._v_fixed = np.zeros(self._model.nv)
         self._qi, self._vi = robot.actuated_q_index, robot.actuated_v_index
-        m = 3 * len(FEET) + 3
-        # The legs' rows, then room for one ground row per foot (set per tick).
-        h = np.zeros((m + len(FEET), _N))
-        for i in range(len(FEET)):
-            h[3 * i : 3 * i + 3, 0:3] = -np.eye(3)
-            h[3 * i : 3 * i + 3, 6 + 3 * i : 9 + 3 * i] = np.eye(3)
-        h[3 * len(FEET) : m, 3:6] = np.eye(3)
-        self._h = h
-        self._y, self._r_diag = np.zeros(m + len(FEET)), np.zeros(m + len(FEET))
-        # rho (w x e_z) = w @ this, for a row w (world).
-        self._rolling = np.zeros((3, 3))
-        self._rolling[1, 0] = FOOT_RADIUS_M
-        self._rolling[0, 1] = -FOOT_RADIUS_M
         c = config
-        self._q_diag = np.zeros(_N)
-        self._q_diag[0:3] = c.position_noise_m_per_rthz**2
-        self._q_diag[3:6] = c.accel_noise_mps2_per_rthz**2
-        self._swing_q = c.swing_foot_noise_m_per_rthz**2
-        self._swing_minus_stance_q = self._swing_q - c.stance_foot_noise_m_per_rthz**2
-        self._u = np.zeros(3 + 3 * len(FEET))
-        self._dt_s = math.nan
-        self._ground_list: list[float] = []
+        noise = {
+            "position_q": c.position_noise_m_per_rthz**2,
+            "velocity_q": c.accel_noise_mps2_per_rthz**2,
+            "swing_foot_q": c.swing_foot_noise_m_per_rthz**2,
+            "swing_minus_stance_q": c.swing_foot_noise_m_per_rthz**2
+            - c.stance_foot_noise_m_per_rthz**2,
+            "kinematics_r": c.kinematics_noise_m**2,
+            "leg_velocity_r": c.leg_velocity_noise_mps**2,
+            "ground_r": c.ground_noise_m**2,
+            "swing_inflation": c.swing_inflation,
+            "foot_radius_m": FOOT_RADIUS_M,
+            "gravity_z_mps2": float(self._model.gravity.linear[2]),
+        }
+        self._noise = np.array([noise[name] for name in NOISE_FIELDS])
+        self._ground = np.zeros(0)
         self.reset(robot.standing_q)
+        # The step is compiled on its first call (or loaded from numba's cache, 0.1-0.3 s):
+        # here, not on the first tick of a run.
+        feet = np.zeros((len(FEET), 3))
+        kalman_step(
+            self.x.copy(),
+            self.covariance.copy(),
+            0.0,
+            np.eye(3),
+            np.zeros(3),
+            np.zeros(3),
+            feet,
+            feet,
+            feet,
+            np.ones(len(FEET)),
+            self._ground,
+            self._noise,
+        )
 
     def reset(self, q: np.ndarray) -> None:
         """Start at the base pose and joints of the Pinocchio configuration ``q`` (the known
@@ -202,18 +207,6 @@ class StateEstimator:
         self._touching = [True] * len(FEET)
         self._touchdown_t_s = [-math.inf] * len(FEET)
         self._last = RobotState(q=q.copy(), v=np.zeros(self._model.nv), t=0.0)
-
-    def _transition(self, dt: float) -> None:
-        """A = [[I, I dt, 0], [0, I, 0], [0, 0, I]], B = [[I dt^2/2, 0], [I dt, 0], [0, I dt]]
-        for a step of ``dt``; kept while the step stays the same."""
-        self._dt_s = dt
-        self._a = np.eye(_N)
-        self._a[0:3, 3:6] = dt * np.eye(3)
-        self._at = self._a.T.copy()
-        self._b = np.zeros((_N, 3 + 3 * len(FEET)))
-        self._b[0:3, 0:3] = 0.5 * dt * dt * np.eye(3)
-        self._b[3:6, 0:3] = dt * np.eye(3)
-        self._b[6:, 3:] = dt * np.eye(3 * len(FEET))
 
     def _leg_kinematics(
         self, joints: np.ndarray, joint_velocity: np.ndarray
@@ -248,79 +241,41 @@ class StateEstimator:
         rot = att.rotation
         omega = att.omega_radps
         r_body, rdot_body, spin_body = self._leg_kinematics(low.q_rad, low.dq_radps)
-        # A foot ball rolling without slip: its centre moves at rho (omega_foot x e_z) =
-        # rho (w_y, -w_x, 0), one product with a constant matrix.
-        rolling = ((omega + spin_body) @ rot.T) @ self._rolling
         # The feet's trust, on floats (four entries: numpy's per-call cost is the larger).
         t_s = low.t_s
         settle_s = c.touchdown_settle_s
         was, touchdown = self._touching, self._touchdown_t_s
-        trust_list = []
+        trust = []
         for i, raw in enumerate(contact_probability.tolist()):
             probability = min(max(raw, 0.0), 1.0)
             touching = probability > 0.5
             if touching and not was[i]:
                 touchdown[i] = t_s
             was[i] = touching
-            trust_list.append(
+            trust.append(
                 probability * min((t_s - touchdown[i]) / settle_s, 1.0) if touching else probability
             )
-        trust = np.array(trust_list)
-
-        x, p = self.x, self.covariance
-        if dt == 0.0:
-            # Updated in place below: the last Estimate keeps its own.
-            x, p = x.copy(), p.copy()
-        else:
-            if dt != self._dt_s:
-                self._transition(dt)
-            # x <- A x + B u, u = (a, foot rolling velocities); P <- A P A^T + Q.
-            self._u[0:3] = rot @ low.accel_mps2 + _GRAVITY_WORLD
-            self._u[3:] = rolling.ravel()
-            x = self._a @ x + self._b @ self._u
-            p = self._a @ p @ self._at
-            self._q_diag[6:] = np.repeat(self._swing_q - self._swing_minus_stance_q * trust, 3)
-            p.flat[:: _N + 1] += self._q_diag * dt
-
-        # The four legs' velocity measurements share H = [0, I, 0]: fused exactly into their
-        # inverse-variance weighted mean.
-        inflation = 1.0 + c.swing_inflation * (1.0 - trust)
-        weight = 1.0 / inflation
-        weight_sum = float(weight.sum())
-        legs = rolling - (r_body @ _skew(omega).T + rdot_body) @ rot.T
-        y, r_diag = self._y, self._r_diag
-        y[0:12] = (r_body @ rot.T).ravel()
-        y[12:15] = weight @ legs / weight_sum
-        r_diag[0:12] = np.repeat(c.kinematics_noise_m**2 * inflation, 3)
-        r_diag[12:15] = c.leg_velocity_noise_mps**2 / weight_sum
-        # Each trusted stance foot on its tray (H = e_j, its height): rows after the legs', in
-        # the same update (with R block-diagonal, the joint update equals the sequential one).
-        m = 15
-        if self._ground_list:
-            h = self._h
-            h[15:].fill(0.0)
-            ground_var = c.ground_noise_m**2
-            for i, foot_trust in enumerate(trust_list):
-                if foot_trust > 0.5:
-                    j = 6 + 3 * i + 2
-                    height = float(x[j]) - FOOT_RADIUS_M
-                    surface = min(self._ground_list, key=lambda z: abs(z - height))
-                    h[m, j] = 1.0
-                    y[m] = surface + FOOT_RADIUS_M
-                    r_diag[m] = ground_var / foot_trust
-                    m += 1
-        h = self._h[:m]
-        hp = h @ p
-        s = hp @ h.T
-        s.flat[:: m + 1] += r_diag[:m]
-        # K^T = S^-1 H P by Cholesky (S is SPD): LAPACK directly, a third of numpy's cost.
-        _, gain_t, info = dposv(s, hp)
-        if info != 0:
-            raise SolveError(f"the innovation covariance is not positive definite ({info})")
-        x += (y[:m] - h @ x) @ gain_t
-        p -= gain_t.T @ hp
-        p += p.T
-        p *= 0.5
+        # The step works in place: the last Estimate keeps its own x and P.
+        x, p = self.x.copy(), self.covariance.copy()
+        try:
+            kalman_step(
+                x,
+                p,
+                dt,
+                rot,
+                low.accel_mps2,
+                omega,
+                r_body,
+                rdot_body,
+                spin_body,
+                np.array(trust),
+                self._ground,
+                self._noise,
+            )
+        except np.linalg.LinAlgError as error:
+            raise SolveError(
+                f"the innovation covariance is not positive definite: {error}"
+            ) from error
         self.covariance = p
         self.x = x
 
@@ -361,7 +316,7 @@ class StateEstimator:
         heights = np.asarray(heights_m, dtype=float).reshape(-1)
         if not np.all(np.isfinite(heights)):
             raise ConfigError(f"estimator ground heights must be finite. Got {heights_m!r}")
-        self._ground_list = heights.tolist()
+        self._ground = heights.copy()
 
     @property
     def yaw_rad(self) -> float:
