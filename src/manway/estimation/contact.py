@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg.lapack import dgelsd, dgelsd_lwork
 
 from manway.errors import ConfigError, SolveError
+from manway.estimation.reaction_forces import reaction_forces
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET
 from manway.sim.sensors import LowState
@@ -102,14 +102,27 @@ class ContactDetector:
         self._v = np.zeros(self._model.nv)
         self._a = np.zeros(self._model.nv)
         self._gravity = self._model.gravity.linear.copy()
-        self._legs_jt = np.empty((len(FEET), 3, 3))
-        # The arm's least squares by LAPACK's gelsd, as numpy's lstsq (rcond = eps max(m, n)),
-        # without its per-call wrapper.
-        arm = len(self._arm_v)
-        self._lstsq_cond = float(np.finfo(float).eps * max(arm, 3))
-        lwork, iwork, _ = dgelsd_lwork(arm, 3, 1)
-        self._lstsq_work = (int(lwork), int(iwork))
+        self._jacobians = np.zeros((len(self._frames), 3, self._model.nv))
+        self._leg_columns = np.array(self._leg_v, dtype=np.int64)
+        self._arm_columns = np.array(self._arm_v, dtype=np.int64)
+        # The arm's least squares drops singular values as numpy's lstsq does (rcond = eps
+        # max(m, n)).
+        self._lstsq_cond = float(np.finfo(float).eps * max(len(self._arm_v), 3))
         self.reset()
+        # The forces are compiled on their first call (or loaded from numba's cache): here,
+        # at the standing pose, not on the first tick of a run.
+        pin.computeJointJacobians(self._model, self._data, robot.standing_q)
+        for i, f in enumerate(self._frames):
+            self._jacobians[i] = pin.getFrameJacobian(
+                self._model, self._data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            )[0:3]
+        reaction_forces(
+            np.zeros(len(self._vi)),
+            self._jacobians,
+            self._leg_columns,
+            self._arm_columns,
+            self._lstsq_cond,
+        )
 
     def reset(self) -> None:
         """Every point released, no plan seen."""
@@ -163,22 +176,16 @@ class ContactDetector:
         tau_id = pin.rnea(model, data, self._q, self._v, self._a)
         pin.computeJointJacobians(model, data, self._q)
         residual = tau_id[self._vi] - low.tau_est_nm
-        out = np.empty(len(CONTACT_POINTS))
         frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        jt = self._legs_jt
-        for i, cols in enumerate(self._leg_v):
-            jt[i] = pin.getFrameJacobian(model, data, self._frames[i], frame)[0:3, cols].T
-        # The four legs' 3 x 3 systems in one batched LAPACK call (gesv each, as one by one).
-        n = 3 * len(FEET)
-        out[: len(FEET)] = np.linalg.solve(jt, residual[:n].reshape(len(FEET), 3, 1))[:, 2, 0]
-        jac = pin.getFrameJacobian(model, data, self._frames[-1], frame)[0:3, self._arm_v]
-        lwork, iwork = self._lstsq_work
-        force, _, _, info = dgelsd(jac.T, residual[n:], lwork, iwork, cond=self._lstsq_cond)
-        if info != 0:
-            raise SolveError(f"the arm's least squares did not converge ({info})")
-        force = force[:3]
-        out[-1] = math.sqrt(float(force @ force))
-        return out
+        jacobians = self._jacobians
+        for i, f in enumerate(self._frames):
+            jacobians[i] = pin.getFrameJacobian(model, data, f, frame)[0:3]
+        try:
+            return reaction_forces(
+                residual, jacobians, self._leg_columns, self._arm_columns, self._lstsq_cond
+            )
+        except np.linalg.LinAlgError as error:
+            raise SolveError(f"the contact points' Jacobians are singular: {error}") from error
 
     def update(
         self, low: LowState, rotation: np.ndarray, planned: np.ndarray | None = None
