@@ -22,8 +22,6 @@ from manway.validation import finite_array, positive
 
 __all__ = ["Estimate", "EstimatorConfig", "StateEstimator"]
 
-_N = 6 + 3 * len(FEET)
-
 
 def _largest_eigenvalue(a: list[list[float]]) -> float:
     """The largest eigenvalue of a symmetric 3 x 3 matrix, in closed form (the trigonometric
