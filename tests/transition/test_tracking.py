@@ -303,3 +303,43 @@ def test_a_late_contact_that_never_lands_times_out_and_holds(robot, plan):
     for _ in range(5):
         _, tick = tracker.step(_observed(_state(plan, held), blind))
     assert tick.index == held
+
+
+def _trunk_mass(tracker):
+    return tracker.wbc._model.inertias[tracker.robot.trunk_joint].mass
+
+
+def test_a_known_trunk_load_is_in_the_qp_from_the_first_tick_and_the_robot_is_untouched(
+    robot, plan
+):
+    from manway.control.trunk_load import TrunkLoad
+
+    nominal = robot.model.inertias[robot.trunk_joint].mass
+    load = TrunkLoad(1.5, np.array([0.1, 0.0, 0.0]), 10)
+    tracker = PlanTracker(robot, plan, load=load)
+    assert tracker.load is load
+    assert _trunk_mass(tracker) == pytest.approx(nominal + 1.5)
+    assert robot.model.inertias[robot.trunk_joint].mass == nominal
+    tracker.step(_observed(_state(plan, 0), plan.active[0]))
+    tracker.reset()
+    assert tracker.load is load and _trunk_mass(tracker) == pytest.approx(nominal + 1.5)
+
+
+@pytest.mark.parametrize("window_s, bound_kg", [(0.0, 5.0), (0.05, 5.0), (0.05, 1e-9)])
+def test_the_settle_identifies_a_load_within_its_bounds(robot, plan, window_s, bound_kg):
+    """Fed the plan's standing start, the model's own balance: a load near zero (the torques
+    are the QP's for the model as built), identified over the window's ticks and applied
+    unless it is beyond the bound."""
+    config = TrackingConfig(settle_s=0.1, load_window_s=window_s, max_load_kg=bound_kg)
+    tracker = PlanTracker(robot, plan, config)
+    for _ in range(101):
+        tracker.step(_observed(_state(plan, 0), plan.active[0]))
+    if window_s == 0.0:
+        assert tracker.identified is None and tracker.load is None
+        return
+    assert tracker.identified is not None
+    # The settle's last 50 ticks, each after a command.
+    assert tracker.identified.samples == 50
+    assert abs(tracker.identified.mass_kg) < 0.01
+    assert tracker.identified_applied == (bound_kg > 1.0)
+    assert (tracker.load is tracker.identified) == (bound_kg > 1.0)

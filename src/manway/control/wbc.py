@@ -498,6 +498,15 @@ class WholeBodyQP:
             )
         return mask
 
+    def set_base_inertia(self, inertia: pin.Inertia) -> None:
+        """Use ``inertia`` (trunk frame) for the trunk in this QP's model from now on (an
+        identified load, :mod:`manway.control.trunk_load`). The QP works on its own copy of the
+        model from then: the robot's model, which others share, is left as it is."""
+        if self._model is self.robot.model:
+            self._model = pin.Model(self.robot.model)
+            self._data = self._model.createData()
+        self._model.inertias[self.robot.trunk_joint] = inertia
+
     def reset(self) -> None:
         """Forget the previous solution (the fallback's first choice) and zero the counters."""
         self._previous_tau = None

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from manway.control.trunk_load import TrunkLoad
 from manway.controller import ConstantCommand, Controller, WalkingPolicy
 from manway.errors import ConfigError, GeometryError
 from manway.experiments.approach import (
@@ -529,6 +530,8 @@ class MainJob:
         self.tray_z_m = plant.column.tray_top_z(config.approach.tray)
         self.sensing: Sensing | None = None
         self.estimation: EstimationScorer | None = None
+        #: The trunk load the latest transition identified: every later one starts with it.
+        self.load: TrunkLoad | None = None
 
     def clock(self) -> float:
         """The simulated time now, s."""
@@ -779,7 +782,10 @@ class MainJob:
             self.estimation,
             self.log,
             self._watch(),
+            self.load,
         )
+        if run.tracker.identified_applied:
+            self.load = run.tracker.identified
         self.stages[stage] = run
         self._keep(stage, run.metrics)
         longest = int(run.metrics.get("qp_failures_max_consecutive", 0))

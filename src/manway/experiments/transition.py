@@ -41,6 +41,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pinocchio as pin
 
+from manway.control.trunk_load import TrunkLoad
 from manway.errors import ConfigError, GeometryError
 from manway.experiments.estimation_score import EstimationScorer
 from manway.experiments.result import RunResult, deadline_metrics, failure
@@ -358,16 +359,18 @@ def track(
     estimation: EstimationScorer | None = None,
     run_log: RunLog | None = None,
     hooks: tuple[LoopHook, ...] = (),
+    load: TrunkLoad | None = None,
 ) -> TransitionRun:
     """Track ``plan`` from the plant's current state, then hold its end for ``hold_s``; the
     result carries the log and :func:`transition_metrics`. ``sensing`` (default:
     ``config.sensing``'s, started at the plant's pose) is what the robot observes and
     ``estimation`` scores it; a longer mission hands both on from stage to stage, and its
-    ``run_log`` (the replay) too, and may watch the loop with more ``hooks``."""
+    ``run_log`` (the replay) too, may watch the loop with more ``hooks``, and hands on the
+    trunk ``load`` an earlier transition identified (the tracker's QP starts with it)."""
     from tqdm import tqdm
 
     robot = RobotModel()
-    tracker = PlanTracker(robot, plan, config.tracking)
+    tracker = PlanTracker(robot, plan, config.tracking, load)
     dt = plant.config.control_dt_s
     ticks = track_ticks(plan, config, dt)
     bar = tqdm(
@@ -413,6 +416,19 @@ def track(
     }
     run.metrics.update(estimation.metrics(dt))
     return run
+
+
+def _load_metrics(tracker: PlanTracker) -> dict[str, Any]:
+    """The trunk load the tracker identified during its settle and the one its QP ended with
+    (docs/transition.md, "An unmodelled load")."""
+    out: dict[str, Any] = {"identified": tracker.identified is not None}
+    if tracker.identified is not None:
+        out["applied"] = tracker.identified_applied
+        out["samples"] = tracker.identified.samples
+    load = tracker.load
+    out["mass_kg"] = 0.0 if load is None else load.mass_kg
+    out["first_moment_kgm"] = [0.0] * 3 if load is None else load.first_moment_kgm.tolist()
+    return out
 
 
 def track_ticks(plan: TransitionPlan, config: TransitionRunConfig, dt_s: float) -> int:
@@ -486,6 +502,7 @@ def transition_metrics(
         "qp_failures_max_consecutive": _longest_run(~a["wbc_ok"]),
         "waited_for_touchdown_s": float(tracker.waited_s),
         "late_touchdown_s": float(tracker.late_s),
+        "trunk_load": _load_metrics(tracker),
         "duration_s": _transition_time(a["t"], idx, plan),
         "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,
         "plan_duration_s": plan.duration_s,

@@ -36,6 +36,8 @@ class RobotModel:
 
     Attributes:
         model, data: Pinocchio objects (q in Pinocchio's order, see manway.robot.conventions).
+        trunk_joint: the free flyer's joint id; its body (``model.inertias[trunk_joint]``) is
+            the trunk with everything welded to it.
         foot_frames: frame ids of the foot sites, in FEET order (FR, FL, RR, RL).
         roller_frames: frame ids of the roller contact sites.
         actuated_joints: names of the 17 actuated joints, legs then arm.
@@ -53,6 +55,10 @@ class RobotModel:
         self.roller_frames = tuple(self._frame_id(name) for name in ROLLER_SITES)
         self.actuated_joints = ACTUATED_JOINTS
         self.limits = self._read_limits()
+        # Pinocchio's joint 0 is the universe; the MJCF's free joint comes first after it.
+        if self.model.joints[1].shortname() != "JointModelFreeFlyer":
+            raise ConfigError(f"{self.mjcf_path}: the first joint is not the trunk's free joint")
+        self.trunk_joint = 1
         ids = [self.model.getJointId(n) for n in ACTUATED_JOINTS]
         self.actuated_v_index = np.array([self.model.joints[i].idx_v for i in ids])
         self.actuated_q_index = np.array([self.model.joints[i].idx_q for i in ids])

@@ -29,6 +29,13 @@ model work on the simulated robot:
   least-squares step on the contact point's Jacobian (:func:`limb_correction`). After
   ``max_wait_s`` the tracker gives up: the clock stays stopped (the robot holds that sample's
   pose, a defined safe state) and :attr:`PlanTracker.timed_out` names the contact.
+- **An unmodelled load.** The plans and the QP model the trunk as built; a payload, or a
+  centre of mass off the model's, holds it off the plan (4 degrees nose-down for 2.9 kg at
+  the front), by centimetres at the feet. Over the settle's last ``load_window_s`` the robot
+  stands on the plan's first contacts, and the torques the motors apply there (the tracker's
+  own command and the measured joints) give the trunk's missing mass and horizontal first
+  moment by static balance (:class:`~manway.control.trunk_load.TrunkLoadEstimator`); the QP's
+  model carries them from the clock's start (:attr:`PlanTracker.load`).
 - **Latched stance points.** A foot in stance is where it actually touched down, not exactly
   where the plan put it. Its leg's joint reference is corrected, every tick, so that under the
   planned base pose the foot is at the latched point: the QP then tracks the planned base with
@@ -52,6 +59,7 @@ import numpy as np
 import pinocchio as pin
 
 from manway.control.impedance import ImpedanceConfig, ImpedanceIntegrator
+from manway.control.trunk_load import TrunkLoad, TrunkLoadEstimator, loaded_inertia
 from manway.control.wbc import WBCConfig, WBCResult, WholeBodyQP
 from manway.errors import CommandError, ConfigError
 from manway.robot import RobotModel
@@ -85,6 +93,14 @@ class TrackingConfig:
         configuration to the plan's first sample over this long (a minimum-jerk blend on the
         configuration manifold), s (>= 0): for a robot that starts near, not at, the plan's
         first pose.
+    load_window_s: the settle's last seconds, the robot standing on the plan's first
+        contacts, over which the trunk's unmodelled load is identified from the applied
+        torques (:class:`~manway.control.trunk_load.TrunkLoadEstimator`) and, once the clock
+        starts, added to the QP's model, s (0: none; at most ``settle_s``).
+    max_load_kg, max_load_moment_kgm: an identified load heavier than this, or whose first
+        moment (the horizontal shift of the trunk's centre times its mass) is larger, is not
+        applied: a standing robot that needs it is not standing on the contacts assumed (kg,
+        kg m).
     """
 
     wbc: WBCConfig = field(default_factory=lambda: WBCConfig(kp_leg=400.0, kd_leg=40.0))
@@ -96,6 +112,9 @@ class TrackingConfig:
     damping_m: float = 0.01
     max_stop_m: float = 0.01
     settle_s: float = 0.0
+    load_window_s: float = 0.5
+    max_load_kg: float = 5.0
+    max_load_moment_kgm: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -104,8 +123,8 @@ class TrackingConfig:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"tracking.{f.name} must be a number. Got {value!r}")
-            # settle_s may be 0 (no settle); every other parameter must be positive.
-            bound = ">= 0" if f.name == "settle_s" else "> 0"
+            # settle_s and load_window_s may be 0 (none); every other one must be positive.
+            bound = ">= 0" if f.name in ("settle_s", "load_window_s") else "> 0"
             if not math.isfinite(value) or value < 0.0 or (value == 0.0 and bound == "> 0"):
                 raise ConfigError(f"tracking.{f.name} must be finite and {bound}. Got {value!r}")
         ticks = self.debounce_ticks
@@ -172,10 +191,20 @@ class PlanTracker:
         caught: (n_samples,) bool, the samples whose touch-down the clock does not wait for.
         stop_distance_m: the trunk's stopping distance before each touch-down, m, by sample
             (NaN where no contact touches down).
+        load: the trunk load the QP's model carries now: the constructor's ``load`` (one
+            identified earlier, e.g. in a mission's earlier transition) until the settle
+            identifies one, then that one (None: the model as built).
+        identified: the load this run identified during its settle (None before the clock
+            starts or without a load window); identified_applied: whether it went into the
+            QP's model (not when it is beyond ``max_load_kg`` or ``max_load_moment_kgm``).
     """
 
     def __init__(
-        self, robot: RobotModel, plan: TransitionPlan, config: TrackingConfig = TrackingConfig()
+        self,
+        robot: RobotModel,
+        plan: TransitionPlan,
+        config: TrackingConfig = TrackingConfig(),
+        load: TrunkLoad | None = None,
     ) -> None:
         if plan.q.shape[1] != robot.nq or plan.v.shape[1] != robot.nv:
             raise ConfigError(
@@ -192,6 +221,10 @@ class PlanTracker:
         self._decay = math.exp(-plan.dt / config.release_tau_s)
         self._max_wait_ticks = int(math.ceil(config.max_wait_s / plan.dt))
         self._settle_ticks = int(round(config.settle_s / plan.dt))
+        self._load_ticks = int(round(min(config.load_window_s, config.settle_s) / plan.dt))
+        self._load_estimator = TrunkLoadEstimator(robot)
+        self._known_load = load
+        self.load: TrunkLoad | None = None
         self.stop_distance_m = self._stop_distances()
         self.caught = self.stop_distance_m > config.max_stop_m
         self.reset()
@@ -214,6 +247,11 @@ class PlanTracker:
         self._wait_ticks = 0
         self._settled_ticks = 0
         self._settle_from: np.ndarray | None = None
+        self._load_estimator.reset()
+        self._set_load(self._known_load)
+        self.identified: TrunkLoad | None = None
+        self.identified_applied = False
+        self._last_motor: MotorCommand | None = None
         self.wbc.reset()
         self.integrator.reset()
 
@@ -249,6 +287,10 @@ class PlanTracker:
             self._settle_from = state.q.copy()
         settle_tick = self._settled_ticks
         settling = settle_tick < self._settle_ticks
+        if settling and settle_tick >= self._settle_ticks - self._load_ticks:
+            self._sample_load(state)
+        elif not settling and self.identified is None and self._load_estimator.samples:
+            self._identify_load()
         self._land_late(down)
         waiting = self._advance(down)
         i = self.index
@@ -262,9 +304,40 @@ class PlanTracker:
         self._apply_corrections(q_d)
         result = self.wbc.solve(state, q_d, v_d, self._stance, qdd_ff=qdd_ff)
         motor = self.integrator.step(state, result.qdd, result.tau)
+        self._last_motor = motor
         names = tuple(CONTACT_POINTS[c] for c in waiting)
         late = tuple(CONTACT_POINTS[c] for c in np.flatnonzero(self._late))
         return motor, TrackerTick(i, self._stance.copy(), names, q_d, result, late)
+
+    def _sample_load(self, state: RobotState) -> None:
+        """One standstill tick for the load: the torques the last command applies at the
+        measured joints (the drivers' law, tau* + K_p (q^n - q) + K_d (qd^n - qd))."""
+        motor = self._last_motor
+        if motor is None or int(self._stance[:4].sum()) < 3:
+            return
+        q = state.q[self.robot.actuated_q_index]
+        dq = state.v[self.robot.actuated_v_index]
+        tau = motor.tau + motor.kp * (motor.q - q) + motor.kd * (motor.dq - dq)
+        if np.isfinite(tau).all() and np.isfinite(state.q).all():
+            self._load_estimator.add(state.q, tau, self._stance)
+
+    def _identify_load(self) -> None:
+        """The settle's load, into the QP's model unless it is beyond the bounds."""
+        load = self._load_estimator.estimate()
+        self.identified = load
+        c = self.config
+        moment = math.hypot(*load.first_moment_kgm[:2].tolist())
+        if abs(load.mass_kg) <= c.max_load_kg and moment <= c.max_load_moment_kgm:
+            self._set_load(load)
+            self.identified_applied = True
+
+    def _set_load(self, load: TrunkLoad | None) -> None:
+        """The QP's trunk: the robot's with ``load`` added (None: the robot's)."""
+        if load is None and self.load is None:
+            return
+        trunk = self.robot.model.inertias[self.robot.trunk_joint]
+        self.wbc.set_base_inertia(trunk if load is None else loaded_inertia(trunk, load))
+        self.load = load
 
     def _advance(self, down: np.ndarray) -> np.ndarray:
         """Move the plan clock one sample unless a planned touch-down is not yet detected.
