@@ -43,7 +43,7 @@ def test_an_identified_payload_keeps_the_trunk_on_the_plan():
     assert load["identified"] and load["applied"]
     assert load["mass_kg"] == pytest.approx(PAYLOAD_KG, abs=0.3)
     assert load["first_moment_kgm"][0] == pytest.approx(PAYLOAD_KG * PAYLOAD_AT_M[0], abs=0.05)
-    assert blind["trunk_load"] == {"identified": False}
+    assert not blind["trunk_load"]["identified"] and blind["trunk_load"]["mass_kg"] == 0.0
     assert (
         loaded["final_base_orientation_error_rad"] < 0.5 * blind["final_base_orientation_error_rad"]
     )
