@@ -43,6 +43,9 @@ def _first_touchdown(plan, contact):
         ("settle_s", float("inf")),
         ("max_stop_m", 0.0),
         ("max_stop_m", float("nan")),
+        ("load_window_s", -0.5),
+        ("max_load_kg", 0.0),
+        ("max_load_moment_kgm", float("inf")),
     ],
 )
 def test_config_rejects_bad_values(field, value):
