@@ -33,7 +33,9 @@ def _fake_track(plant, scene, plan, config, *args, **kwargs):
         "min_clearance_to_manway_edges_m": 0.01,
         "qp_failures_max_consecutive": 0,
     }
-    return SimpleNamespace(metrics=metrics)
+    # What the mission reads of a run: its metrics, and the trunk load its tracker identified.
+    tracker = SimpleNamespace(identified=None, identified_applied=False)
+    return SimpleNamespace(metrics=metrics, tracker=tracker)
 
 
 @pytest.mark.slow
