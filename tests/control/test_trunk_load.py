@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from manway.control.trunk_load import TrunkLoad, TrunkLoadEstimator, loaded_inertia
-from manway.errors import ConfigError
+from manway.errors import ConfigError, SolveError
 from manway.robot import RobotModel
 from manway.robot.names import FEET
 
@@ -100,3 +100,12 @@ def test_bad_input_is_a_config_error(robot, standing_q):
         estimator.add(standing_q, np.full(tau.size, np.nan), np.array([True] * 5))
     with pytest.raises(ConfigError, match="no mass"):
         loaded_inertia(robot.model.inertias[1], TrunkLoad(-1e3, np.zeros(3), 1))
+
+
+def test_a_straight_leg_is_a_solve_error_and_adds_nothing(robot):
+    # pin.neutral: the legs straight down, their Jacobians singular.
+    estimator = TrunkLoadEstimator(robot)
+    q = pin.neutral(robot.model)
+    with pytest.raises(SolveError, match="singular"):
+        estimator.add(q, np.zeros(len(robot.actuated_joints)), np.array([True] * 4 + [False]))
+    assert estimator.samples == 0 and estimator.estimate().samples == 0

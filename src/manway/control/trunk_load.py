@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from manway.errors import ConfigError
+from manway.errors import ConfigError, SolveError
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET
 from manway.validation import finite_array
@@ -92,6 +92,8 @@ class TrunkLoadEstimator:
         Raises:
             ConfigError: a non-finite or misshaped input, or fewer than three feet in stance
                 (the balance then holds the legs' forces, not the load).
+            SolveError: a stance leg's Jacobian is singular (stretched straight); nothing is
+                added.
         """
         model, data = self._model, self._data
         q = finite_array("trunk_load.q", q, (model.nq,))
@@ -109,7 +111,10 @@ class TrunkLoadEstimator:
         for i, cols in enumerate(self._leg_v):
             if stance[i]:
                 jac = pin.getFrameJacobian(model, data, self._frames[i], _LWA)[0:3]
-                force = np.linalg.solve(jac[:, cols].T, residual[3 * i : 3 * i + 3])
+                try:
+                    force = np.linalg.solve(jac[:, cols].T, residual[3 * i : 3 * i + 3])
+                except np.linalg.LinAlgError as error:
+                    raise SolveError(f"trunk load: {FEET[i]}'s Jacobian is singular") from error
                 base += jac[:, 0:6].T @ force
         if stance[-1]:
             jac = pin.getFrameJacobian(model, data, self._frames[-1], _LWA)[0:3]
@@ -128,10 +133,14 @@ class TrunkLoadEstimator:
         self.samples += 1
 
     def estimate(self) -> TrunkLoad:
-        """The least-squares load over the samples so far (none: no load)."""
+        """The least-squares load over the samples so far (none, or a degenerate set of
+        them: no load, zero samples)."""
         if self.samples == 0:
             return TrunkLoad(0.0, np.zeros(3), 0)
-        dm, mcx, mcy = np.linalg.solve(self._normal, self._rhs)
+        try:
+            dm, mcx, mcy = np.linalg.solve(self._normal, self._rhs)
+        except np.linalg.LinAlgError:
+            return TrunkLoad(0.0, np.zeros(3), 0)
         if not all(map(math.isfinite, (dm, mcx, mcy))):
             return TrunkLoad(0.0, np.zeros(3), 0)
         return TrunkLoad(float(dm), np.array([mcx, mcy, 0.0]), self.samples)

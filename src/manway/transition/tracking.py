@@ -51,6 +51,7 @@ Conventions: Pinocchio's (see :mod:`manway.robot.conventions`); contact points a
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
@@ -61,7 +62,7 @@ import pinocchio as pin
 from manway.control.impedance import ImpedanceConfig, ImpedanceIntegrator
 from manway.control.trunk_load import TrunkLoad, TrunkLoadEstimator, loaded_inertia
 from manway.control.wbc import WBCConfig, WBCResult, WholeBodyQP
-from manway.errors import CommandError, ConfigError
+from manway.errors import CommandError, ConfigError, SolveError
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, ROLLER
 from manway.transition.plan_file import TransitionPlan
@@ -319,7 +320,9 @@ class PlanTracker:
         dq = state.v[self.robot.actuated_v_index]
         tau = motor.tau + motor.kp * (motor.q - q) + motor.kd * (motor.dq - dq)
         if np.isfinite(tau).all() and np.isfinite(state.q).all():
-            self._load_estimator.add(state.q, tau, self._stance)
+            # A stance leg stretched straight tells nothing of the load: that tick is left out.
+            with contextlib.suppress(SolveError):
+                self._load_estimator.add(state.q, tau, self._stance)
 
     def _identify_load(self) -> None:
         """The settle's load, into the QP's model unless it is beyond the bounds."""
