@@ -109,3 +109,18 @@ def test_a_straight_leg_is_a_solve_error_and_adds_nothing(robot):
     with pytest.raises(SolveError, match="singular"):
         estimator.add(q, np.zeros(len(robot.actuated_joints)), np.array([True] * 4 + [False]))
     assert estimator.samples == 0 and estimator.estimate().samples == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_written_out_base_columns_are_pinocchios_regressor(robot, standing_q, seed):
+    rng = np.random.default_rng(seed)
+    q = standing_q.copy()
+    q[3:7] = pin.Quaternion(pin.exp3(rng.normal(scale=0.4, size=3))).coeffs()
+    zero = np.zeros(robot.model.nv)
+    regressor = pin.computeJointTorqueRegressor(
+        robot.model, robot.model.createData(), q, zero, zero
+    )
+    first = 10 * (robot.trunk_joint - 1)
+    np.testing.assert_allclose(
+        TrunkLoadEstimator(robot).base_columns(q), regressor[0:6, first : first + 3], atol=1e-12
+    )

@@ -19,7 +19,9 @@ _CONTROLLER_SIDE = (
     "transition/tracking.py",
     "estimation/attitude.py",
     "estimation/kalman.py",
+    "estimation/kalman_step.py",
     "estimation/contact.py",
+    "estimation/reaction_forces.py",
     "experiments/approach.py",
 )
 

@@ -341,8 +341,8 @@ def test_the_settle_identifies_a_load_within_its_bounds(robot, plan, window_s, b
         assert tracker.identified is None and tracker.load is None
         return
     assert tracker.identified is not None
-    # The settle's last 50 ticks, each after a command.
-    assert tracker.identified.samples == 50
+    # Every tenth of the settle's last 50 ticks.
+    assert tracker.identified.samples == 5
     assert abs(tracker.identified.mass_kg) < 0.01
     assert tracker.identified_applied == (bound_kg > 1.0)
     assert (tracker.load is tracker.identified) == (bound_kg > 1.0)

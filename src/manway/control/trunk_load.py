@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from manway.errors import ConfigError, SolveError
+from manway.estimation.reaction_forces import leg_forces
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET
 from manway.validation import finite_array
@@ -67,9 +68,10 @@ class TrunkLoadEstimator:
         self._data = self._model.createData()
         self._frames = tuple(robot.foot_frames) + (robot.roller_frames[0],)
         vi = robot.actuated_v_index
-        self._leg_v = [vi[3 * i : 3 * i + 3] for i in range(len(FEET))]
+        self._leg_columns = np.array([vi[3 * i : 3 * i + 3] for i in range(len(FEET))])
         self._arm_v = vi[3 * len(FEET) :]
-        self._zero = np.zeros(self._model.nv)
+        self._jacobians = np.zeros((len(self._frames), 3, self._model.nv))
+        self._gravity_z = float(self._model.gravity.linear[2])
         self.reset()
 
     def reset(self) -> None:
@@ -106,31 +108,45 @@ class TrunkLoadEstimator:
         gravity = pin.computeGeneralizedGravity(model, data, q)
         pin.computeJointJacobians(model, data, q)
         residual = gravity[self.robot.actuated_v_index] - tau
-        base = -gravity[0:6]
+        jacobians = self._jacobians
+        for i, frame in enumerate(self._frames):
+            jacobians[i] = pin.getFrameJacobian(model, data, frame, _LWA)[0:3]
         n = 3 * len(FEET)
-        for i, cols in enumerate(self._leg_v):
-            if stance[i]:
-                jac = pin.getFrameJacobian(model, data, self._frames[i], _LWA)[0:3]
-                try:
-                    force = np.linalg.solve(jac[:, cols].T, residual[3 * i : 3 * i + 3])
-                except np.linalg.LinAlgError as error:
-                    raise SolveError(f"trunk load: {FEET[i]}'s Jacobian is singular") from error
-                base += jac[:, 0:6].T @ force
+        try:
+            forces = leg_forces(residual[:n], jacobians, self._leg_columns)
+        except np.linalg.LinAlgError as error:
+            raise SolveError(f"trunk load: a stance leg's Jacobian is singular: {error}") from error
+        # sum_i J_i,base^T F_i over the stance feet: (6, 3 x 4) @ (3 x 4,).
+        feet = np.repeat(stance[: len(FEET)], 3)
+        base = jacobians[: len(FEET), :, 0:6].reshape(n, 6)[feet].T @ forces.reshape(n)[feet]
+        base -= gravity[0:6]
         if stance[-1]:
-            jac = pin.getFrameJacobian(model, data, self._frames[-1], _LWA)[0:3]
-            along = jac.T @ finite_array(
+            along = jacobians[-1].T @ finite_array(
                 "trunk_load.roller_normal_world", roller_normal_world, (3,)
             )
             arm = along[self._arm_v]
             magnitude = float(arm @ residual[n:]) / float(arm @ arm)
             base += along[0:6] * magnitude
-        regressor = pin.computeJointTorqueRegressor(model, data, q, self._zero, self._zero)
-        # The trunk's dynamic parameters (m, mc_x, mc_y, ...) are its joint's ten columns.
-        first = 10 * (self.robot.trunk_joint - 1)
-        columns = regressor[0:6, first : first + 3]
+        columns = self.base_columns(q)
         self._normal += columns.T @ columns
         self._rhs += columns.T @ base
         self.samples += 1
+
+    def base_columns(self, q: np.ndarray) -> np.ndarray:
+        r"""(6, 3) the base rows of the joint-torque regressor at rest for the trunk's
+        :math:`(m, (mc)_x, (mc)_y)`: the root body's gravity wrench, force :math:`m a` and
+        moment :math:`(mc) \times a` with :math:`a = -R^\top g` (base frame). Written out:
+        Pinocchio's ``computeJointTorqueRegressor`` gives the same columns (the tests check
+        it) but costs 0.15 ms, too much for a tick."""
+        x, y, z, w = q[3:7].tolist()
+        # R^T e_z of the unit quaternion (x, y, z, w): R's third row.
+        up = np.array([2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)])
+        a = -self._gravity_z * up
+        columns = np.zeros((6, 3))
+        columns[0:3, 0] = a
+        columns[3:6, 1] = (0.0, -a[2], a[1])  # e_x x a
+        columns[3:6, 2] = (a[2], 0.0, -a[0])  # e_y x a
+        return columns
 
     def estimate(self) -> TrunkLoad:
         """The least-squares load over the samples so far (none, or a degenerate set of

@@ -8,7 +8,28 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["reaction_forces"]
+__all__ = ["leg_forces", "reaction_forces"]
+
+
+@njit(cache=True)
+def leg_forces(
+    residual_nm: np.ndarray, jacobians: np.ndarray, leg_columns: np.ndarray
+) -> np.ndarray:
+    r"""(legs, 3) each leg's world force from :math:`J_i^\top f_i = r_i` (LAPACK's gesv):
+    ``residual_nm`` the legs' residual torques (3 each, in order), ``jacobians`` (>= legs, 3,
+    nv) the points' linear Jacobians (world axes), ``leg_columns`` (legs, 3) each leg's columns
+    of v. Raises numpy's LinAlgError for a singular leg."""
+    legs = leg_columns.shape[0]
+    out = np.empty((legs, 3))
+    jt = np.empty((3, 3))
+    r = np.empty(3)
+    for i in range(legs):
+        for a in range(3):
+            r[a] = residual_nm[3 * i + a]
+            for b in range(3):
+                jt[a, b] = jacobians[i, b, leg_columns[i, a]]
+        out[i] = np.linalg.solve(jt, r)
+    return out
 
 
 @njit(cache=True)
@@ -29,14 +50,7 @@ def reaction_forces(
     """
     legs = leg_columns.shape[0]
     out = np.empty(legs + 1)
-    jt = np.empty((3, 3))
-    r = np.empty(3)
-    for i in range(legs):
-        for a in range(3):
-            r[a] = residual_nm[3 * i + a]
-            for b in range(3):
-                jt[a, b] = jacobians[i, b, leg_columns[i, a]]
-        out[i] = np.linalg.solve(jt, r)[2]
+    out[:legs] = leg_forces(residual_nm, jacobians, leg_columns)[:, 2]
     arm = arm_columns.size
     jt_arm = np.empty((arm, 3))
     r_arm = np.empty(arm)

@@ -73,6 +73,9 @@ __all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_corrections"]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _N = len(CONTACT_POINTS)
 _ROLLER = CONTACT_POINTS.index(ROLLER)
+#: The load's window takes every tenth tick: a sample costs about 0.08 ms, and the balance is
+#: static, so fifty samples over 0.5 s say what five hundred would.
+_LOAD_EVERY_TICKS = 10
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,9 @@ class PlanTracker:
             )
         self.robot, self.plan, self.config = robot, plan, config
         self.wbc = WholeBodyQP(robot, config.wbc)
+        # The QP's own copy of the model, for the load it may carry: copying it takes 0.8 ms,
+        # here rather than on the tick the clock starts.
+        self.wbc.set_base_inertia(robot.model.inertias[robot.trunk_joint])
         self.integrator = ImpedanceIntegrator(robot, config.impedance)
         self._frames = tuple(robot.foot_frames) + (robot.roller_frames[0],)
         joints = [_limb_joints(robot, f) for f in self._frames]
@@ -289,7 +295,8 @@ class PlanTracker:
         settle_tick = self._settled_ticks
         settling = settle_tick < self._settle_ticks
         if settling and settle_tick >= self._settle_ticks - self._load_ticks:
-            self._sample_load(state)
+            if (self._settle_ticks - settle_tick) % _LOAD_EVERY_TICKS == 0:
+                self._sample_load(state)
         elif not settling and self.identified is None and self._load_estimator.samples:
             self._identify_load()
         self._land_late(down)
