@@ -329,7 +329,8 @@ class PlanTracker:
         if np.isfinite(tau).all() and np.isfinite(state.q).all():
             # A stance leg stretched straight tells nothing of the load: that tick is left out.
             with contextlib.suppress(SolveError):
-                self._load_estimator.add(state.q, tau, self._stance)
+                normal = np.asarray(self.config.wbc.roller_normal_world, dtype=float)
+                self._load_estimator.add(state.q, tau, self._stance, normal)
 
     def _identify_load(self) -> None:
         """The settle's load, into the QP's model unless it is beyond the bounds."""
