@@ -16,6 +16,7 @@ from manway.locomotion import (
     a1_legs,
     arm_pose_q,
 )
+from manway.locomotion.crawl import turn_rate_limit_radps
 from manway.locomotion.reference import yaw_rotation
 from manway.polygon import support_margin
 from manway.robot.names import FEET
@@ -94,7 +95,7 @@ def test_feet_stay_reachable(walk):
 
 
 def test_turning_and_sideways_crawl_keeps_the_margin_and_the_yaw_rate():
-    refs = rollout(_crawl(), Command(height=0.25, vx=0.05, vy=0.03, wz=0.2), -1.0, 7.2, 4e-3)
+    refs = rollout(_crawl(), Command(height=0.25, vx=0.05, vy=0.03, wz=0.15), -1.0, 7.2, 4e-3)
     for r in refs:
         if not r.all_in_contact:
             triangle = r.foot_position_world[r.in_contact, :2]
@@ -102,7 +103,7 @@ def test_turning_and_sideways_crawl_keeps_the_margin_and_the_yaw_rate():
     cycle = CONFIG.cycle_duration_s
     t = np.array([r.t for r in refs])
     a, b = np.searchsorted(t, cycle - 1e-9), np.searchsorted(t, 3 * cycle - 1e-9)
-    assert (refs[b].base_yaw - refs[a].base_yaw) / (t[b] - t[a]) == pytest.approx(0.2)
+    assert (refs[b].base_yaw - refs[a].base_yaw) / (t[b] - t[a]) == pytest.approx(0.15)
     assert refs[-1].base_position_world[2] == pytest.approx(0.25)
 
 
@@ -127,14 +128,37 @@ def test_sideways_speed_is_limited_and_no_foot_steps_under_the_body():
     dy = refs[b].base_position_world[1] - refs[a].base_position_world[1]
     assert dy / (t[b] - t[a]) == pytest.approx(-CONFIG.max_lateral_speed_mps, rel=1e-4)
     assert CONFIG.max_lateral_speed_mps < CONFIG.max_speed_mps / 2
+    # Half the stride, and the sway of the base into each support triangle on top.
+    assert _deepest_inward_m(refs, geometry) <= CONFIG.max_lateral_stride_m / 2 + 0.05
+
+
+def _deepest_inward_m(refs, geometry) -> float:
+    """How far any foot comes nearer the body's middle than its neutral point, m."""
     inward = []
     for r in refs:
         for i, foot in enumerate(FEET):
             y_body = (r.base_rotation.T @ (r.foot_position_world[i] - r.base_position_world))[1]
             neutral_y = geometry.neutral_xy_trunk(foot)[1]
             inward.append(abs(neutral_y) - np.sign(neutral_y) * y_body)
-    # Half the stride, and the sway of the base into each support triangle on top.
-    assert max(inward) <= CONFIG.max_lateral_stride_m / 2 + 0.05
+    return max(inward)
+
+
+def test_a_turn_in_place_is_limited_to_the_sideways_sweep_and_keeps_the_feet_out():
+    """A turn commanded beyond every limit: the crawl turns at the rate that sweeps its feet
+    round the base at the sideways speed limit, and no foot steps further under the body than
+    half the longest sideways stride and the sway (at the old 0.3 rad/s: 0.16 m)."""
+    geometry = a1_legs()["FL"].geometry
+    limit = turn_rate_limit_radps(CONFIG, geometry)
+    lever = np.hypot(*geometry.neutral_xy_trunk("FL"))
+    assert limit == pytest.approx(CONFIG.max_lateral_speed_mps / lever)
+    assert limit < CONFIG.max_yaw_rate_radps
+    refs = rollout(_crawl(), Command(height=STANDING_HEIGHT, wz=-1.0), -1.0, 5 * 2.4, 4e-3)
+    cycle = CONFIG.cycle_duration_s
+    t = np.array([r.t for r in refs])
+    a, b = np.searchsorted(t, 2 * cycle - 1e-9), np.searchsorted(t, 4 * cycle - 1e-9)
+    rate = (refs[b].base_yaw - refs[a].base_yaw) / (t[b] - t[a])
+    assert rate == pytest.approx(-limit, rel=1e-4)
+    assert _deepest_inward_m(refs, geometry) <= CONFIG.max_lateral_stride_m / 2 + 0.05
 
 
 def test_replan_hook_is_applied_and_recorded():

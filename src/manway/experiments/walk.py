@@ -30,6 +30,8 @@ from manway.experiments.result import RunResult, deadline_metrics  # noqa: E402
 from manway.experiments.specs import OutputConfig  # noqa: E402
 from manway.geometry import ellipse_scale  # noqa: E402
 from manway.locomotion import Command, TouchdownRecord, arm_pose_q  # noqa: E402
+from manway.locomotion.crawl import turn_rate_limit_radps  # noqa: E402
+from manway.locomotion.leg_ik import LegGeometry  # noqa: E402
 from manway.robot import FEET, STANDING_HEIGHT_M, RobotModel  # noqa: E402
 from manway.robot.conventions import base_rotation, yaw_of  # noqa: E402
 from manway.robot.names import LEG_JOINTS  # noqa: E402
@@ -96,6 +98,8 @@ class WalkConfig:
         crawl = self.controller.crawl
         gait = self.controller.trot if self.gait == "trot" else crawl
         v, w = gait.max_speed_mps, gait.max_yaw_rate_radps
+        if self.gait == "crawl":
+            w = turn_rate_limit_radps(crawl, LegGeometry())
         # The trot's planar limit is a disc, the crawl's an ellipse (slower sideways).
         lateral = crawl.max_lateral_speed_mps if self.gait == "crawl" else v
         in_range("walk.vx_mps", self.vx_mps, -v, v, f"m/s (the {self.gait}'s limit)")

@@ -76,7 +76,7 @@ from manway.robot.names import FEET
 from manway.types import RobotState
 from manway.validation import finite_array, nonnegative, positive
 
-__all__ = ["CRAWL_ORDER", "Crawl", "CrawlConfig"]
+__all__ = ["CRAWL_ORDER", "Crawl", "CrawlConfig", "turn_rate_limit_radps"]
 
 #: Swing order of the crawl (the paper's w_FL -> w_BR -> w_FR -> w_BL).
 CRAWL_ORDER: tuple[str, ...] = ("FL", "RR", "FR", "RL")
@@ -111,7 +111,9 @@ class CrawlConfig:
         adducted by 0.55 rad) and the feet of a side touch each other, a fall. 0.1 m keeps the
         hip within about 0.2 rad of its neutral, and within 0.4 rad with the body's sway into
         each support triangle on top.
-    max_yaw_rate_radps: the commanded yaw rate is clipped to this, rad/s.
+    max_yaw_rate_radps: the commanded yaw rate is clipped to this, rad/s, or to the turn that
+        sweeps the feet at the sideways speed limit, if that is less
+        (:func:`turn_rate_limit_radps`).
     height_range_m: the commanded height H is clipped to this (min, max), m.
     stand_tolerance_m: at a zero command, a leg whose next foothold is this close to its last
         one does not step; with no leg left to step, the crawl stands (module docstring), m.
@@ -178,6 +180,20 @@ class CrawlConfig:
     def max_lateral_speed_mps(self) -> float:
         """max_lateral_stride_m / cycle_duration_s, m/s."""
         return self.max_lateral_stride_m / self.cycle_duration_s
+
+
+def turn_rate_limit_radps(config: CrawlConfig, geometry: LegGeometry) -> float:
+    """The crawl's yaw-rate limit, rad/s: ``config.max_yaw_rate_radps``, or less where a turn in
+    place at that rate would sweep a foot faster than the sideways speed limit.
+
+    Turning at w, a foot standing under its hip point r (body frame) sweeps round the base at
+    w |r|, for the front and rear feet mostly sideways; held to max_lateral_speed_mps, a turn
+    steps a foot under the body no further than the sideways walk at its limit does. At the
+    default 0.3 rad/s the rolled-out crawl put a foot 0.16 m inside its neutral point, where the
+    thigh meets the trunk (a fall in a turn in place on the top tray, with a payload aboard);
+    the limit is 0.19 rad/s."""
+    lever = max(float(np.hypot(*geometry.neutral_xy_trunk(foot).tolist())) for foot in FEET)
+    return min(config.max_yaw_rate_radps, config.max_lateral_speed_mps / lever)
 
 
 _GRAVITY = 9.81
@@ -322,6 +338,7 @@ class Crawl:
         self.touchdowns: list[TouchdownRecord] = []
         self.standing = False
         self._neutral = {foot: self.geometry.neutral_xy_trunk(foot) for foot in FEET}
+        self.max_yaw_rate_radps = turn_rate_limit_radps(self.config, self.geometry)
         self.com_offset_body_m = (
             np.asarray(self.config.com_offset_body_m, dtype=float)
             + (ARM_POSE_COM_SHIFT_BODY_M[arm_pose])
@@ -420,7 +437,7 @@ class Crawl:
         detected = as_contact(contact)
         p = self.config
         cmd = command.limited(
-            p.max_speed_mps, p.max_yaw_rate_radps, p.height_range_m, p.max_lateral_speed_mps
+            p.max_speed_mps, self.max_yaw_rate_radps, p.height_range_m, p.max_lateral_speed_mps
         )
         self._t_prev = t
         self._nominal_xy, self._nominal_yaw = predict_base_xy(
