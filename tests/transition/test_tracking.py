@@ -2,6 +2,7 @@
 robot is fed the plan's own states, and the contact detection is scripted."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from manway.errors import CommandError, ConfigError
@@ -173,6 +174,51 @@ def test_stance_feet_are_latched_where_they_are(robot, plan):
     robot.forward(tick.q_d)
     reference = robot.data.oMf[robot.foot_frames[0]].translation
     np.testing.assert_allclose(reference, measured, atol=1e-3)
+
+
+def _mid_swing(plan, contact):
+    """A sample half-way through ``contact``'s first swing."""
+    c = CONTACT_POINTS.index(contact)
+    off = np.flatnonzero(~plan.active[:, c])
+    end = off[np.flatnonzero(np.diff(off) > 1)[0]] if (np.diff(off) > 1).any() else off[-1]
+    return int((off[0] + end) // 2)
+
+
+@pytest.mark.parametrize("contact", ["FR", "RL", "roller"])
+def test_a_point_off_the_stance_keeps_its_world_path_under_a_base_off_the_plan(
+    robot, plan, contact
+):
+    """Two trackers with the same history; on the last tick one measures the base on the plan,
+    the other 1.3 cm and 0.02 rad off it, with a foot (or the roller) in the air. Under the base
+    each measures, that point's reference is at the same place in the world; the plan's own
+    joints would put it more than a centimetre off."""
+    c = CONTACT_POINTS.index(contact)
+    i = _mid_swing(plan, contact)
+    frame = (tuple(robot.foot_frames) + (robot.roller_frames[0],))[c]
+    trackers = PlanTracker(robot, plan), PlanTracker(robot, plan)
+    for tracker in trackers:
+        for k in range(i):
+            tracker.step(_observed(_state(plan, k), plan.active[k]))
+    on_plan = _state(plan, i)
+    off_plan = _state(plan, i)
+    offset = pin.SE3(pin.rpy.rpyToMatrix(0.01, -0.01, 0.015), np.array([0.01, -0.006, 0.005]))
+    off_plan.q[:7] = pin.SE3ToXYZQUAT(offset * pin.XYZQUATToSE3(on_plan.q[:7]))
+    points = []
+    for tracker, measured in zip(trackers, (on_plan, off_plan), strict=True):
+        _, tick = tracker.step(_observed(measured, plan.active[i]))
+        assert not tick.stance[c]
+        q = tick.q_d.copy()
+        q[:7] = measured.q[:7]
+        robot.forward(q)
+        points.append(robot.data.oMf[frame].translation.copy())
+    # First order, re-solved every tick: under a millimetre of the 13 mm.
+    np.testing.assert_allclose(points[1], points[0], atol=1e-3)
+    uncorrected = plan.q[tick.index].copy()
+    uncorrected[:7] = off_plan.q[:7]
+    robot.forward(uncorrected)
+    robot_plan = robot.data.oMf[frame].translation.copy()
+    robot.forward(plan.q[tick.index])
+    assert np.linalg.norm(robot_plan - robot.data.oMf[frame].translation) > 0.01
 
 
 def test_limb_corrections_move_the_frame_by_the_displacement(robot, plan):

@@ -43,6 +43,15 @@ model work on the simulated robot:
   correction decays with time constant ``release_tau_s`` (no step in the reference). The
   roller rolls and slides on the tray: only its height is latched (which also ends its
   probe, whose depth would otherwise press it into the tray for the whole stance).
+- **Swing paths held in the world.** A contact point off the stance (a swinging foot, the
+  roller in the air, a contact being probed down) passes within a centimetre or two of the
+  manway's edges and the tray above. Under the plan's joints it would carry the base's
+  tracking error with it (a centimetre of drift under an unmodelled load put a rear foot
+  against the top tray's underside on the way up). So its limb's reference is corrected, every
+  tick, so that under the *measured* base pose the point is where the plan puts it in the
+  world: with T_d and T_m the planned and measured base poses and p the point under the plan,
+  the limb moves it by T_d T_m^-1 p - p (the same damped least-squares step). A base on the
+  plan gives no correction.
 
 Conventions: Pinocchio's (see :mod:`manway.robot.conventions`); contact points are the
 ``*_foot_site`` and ``roller_site`` frames (the spheres' centres), in
@@ -309,7 +318,7 @@ class PlanTracker:
             q_d = plan.q[i].copy()
             v_d = plan.v[i].copy() if moving else np.zeros(self.robot.nv)
         qdd_ff = plan.a[i] if moving else None
-        self._apply_corrections(q_d)
+        self._apply_corrections(q_d, state.q)
         result = self.wbc.solve(state, q_d, v_d, self._stance, qdd_ff=qdd_ff)
         motor = self.integrator.step(state, result.qdd, result.tau)
         self._last_motor = motor
@@ -432,8 +441,10 @@ class PlanTracker:
             distances[n] = speed**2 / (2.0 * deceleration) if ok else math.inf
         return distances
 
-    def _apply_corrections(self, q_d: np.ndarray) -> None:
-        """Latch, probe and release corrections of each limb's joints, into q_d (in place).
+    def _apply_corrections(self, q_d: np.ndarray, q_measured: np.ndarray) -> None:
+        """Latch, probe and release corrections of each limb's joints, and the world-frame
+        hold of the points off the stance under the measured base ``q_measured``, into q_d (in
+        place).
 
         The limbs are disjoint, so every limb's Jacobian at the uncorrected q_d (computed once)
         is the one its own correction needs."""
@@ -441,26 +452,38 @@ class PlanTracker:
         # A latched point already includes whatever probing brought it down.
         self._probe[latched] = 0.0
         corrected = latched | (self._probe > 0.0)
-        indices = np.flatnonzero(corrected)
+        # A non-finite measured base (the QP falls back on that tick) holds nothing.
+        held = ~self._stance if np.isfinite(q_measured[:7]).all() else np.zeros(_N, dtype=bool)
+        indices = np.flatnonzero(corrected | held)
         if indices.size:
             model, data = self.robot.model, self.robot.data
             pin.computeJointJacobians(model, data, q_d)
             pin.updateFramePlacements(model, data)
+            # T_d T_m^-1: the measured base carried onto the planned one.
+            onto_plan = pin.XYZQUATToSE3(q_d[:7]) * pin.XYZQUATToSE3(q_measured[:7]).inverse()
             jacobians, targets = [], []
             for c in indices.tolist():
                 frame = self._frames[c]
-                target = np.array([0.0, 0.0, -self._probe[c]])
-                if latched[c]:
-                    target += self._latch[c] - data.oMf[frame].translation
-                    if c == _ROLLER:
-                        # It rolls and slides: only its height is held.
-                        target[:2] = 0.0
-                jacobian = pin.getFrameJacobian(model, data, frame, _LWA)
-                jacobians.append(jacobian[:3, self._limbs[c]])
-                targets.append(target)
-            steps = limb_corrections(jacobians, np.array(targets), self.config.damping_m)
-            for c, step in zip(indices.tolist(), steps, strict=True):
-                self._correction[c] = step
+                point = data.oMf[frame].translation
+                jacobian = pin.getFrameJacobian(model, data, frame, _LWA)[:3, self._limbs[c]]
+                if corrected[c]:
+                    target = np.array([0.0, 0.0, -self._probe[c]])
+                    if latched[c]:
+                        target += self._latch[c] - point
+                        if c == _ROLLER:
+                            # It rolls and slides: only its height is held.
+                            target[:2] = 0.0
+                    jacobians.append(jacobian)
+                    targets.append(target)
+                if held[c]:
+                    jacobians.append(jacobian)
+                    targets.append(onto_plan.act(point) - point)
+            steps = iter(limb_corrections(jacobians, np.array(targets), self.config.damping_m))
+            for c in indices.tolist():
+                if corrected[c]:
+                    self._correction[c] = next(steps)
+                if held[c]:
+                    q_d[self._limb_q[c]] += next(steps)
         for c in range(_N):
             if not corrected[c]:
                 self._correction[c] *= self._decay
