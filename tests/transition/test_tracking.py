@@ -107,6 +107,32 @@ def test_clock_waits_for_an_undetected_touchdown_and_keeps_the_old_supports(robo
     np.testing.assert_array_equal(tick.stance, plan.active[gate])
 
 
+def test_a_wait_the_trunk_slides_out_of_runs_on_as_a_caught_touchdown(robot, plan):
+    """The clock waits for the roller, but the measured trunk slides forward at 5 cm/s: once it
+    has moved more than max_stop_m the clock runs on, the roller late and probed, the front
+    feet (planned to lift there) kept in stance until it lands."""
+    gate = _first_touchdown(plan, "roller")
+    assert not PlanTracker(robot, plan).caught[gate]
+    tracker = PlanTracker(robot, plan)
+    roller = CONTACT_POINTS.index("roller")
+    for i in range(gate - 1):
+        tracker.step(_observed(_state(plan, i), plan.active[i]))
+    blind = plan.active[gate - 1]
+    ticks = []
+    for k in range(400):
+        sliding = _state(plan, gate - 1)
+        sliding.q[0] += 0.05 * 1e-3 * k
+        _, tick = tracker.step(_observed(sliding, blind))
+        ticks.append(tick)
+        if tick.index >= gate:
+            break
+    # Waiting while the trunk slid 1 cm (200 ticks at 5 cm/s), then on.
+    assert len(ticks) == pytest.approx(202, abs=2) and tracker.run_on == 1
+    assert ticks[-2].waiting == ("roller",) and tick.waiting == ()
+    assert tick.late == ("roller",) and not tick.stance[roller] and tick.stance[:2].all()
+    assert tracker.timed_out == ""
+
+
 def test_a_probed_roller_is_held_at_its_measured_height_not_pressed_into_the_tray(robot, plan):
     """Seen after 0.2 s of probing, the roller's reference goes to the height it is measured at
     (the probe's 1 cm would otherwise press it into the tray for its whole stance); its x and

@@ -502,6 +502,7 @@ def transition_metrics(
         "qp_failures_max_consecutive": _longest_run(~a["wbc_ok"]),
         "waited_for_touchdown_s": float(tracker.waited_s),
         "late_touchdown_s": float(tracker.late_s),
+        "waits_run_on": int(tracker.run_on),
         "trunk_load": _load_metrics(tracker),
         "duration_s": _transition_time(a["t"], idx, plan),
         "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,

@@ -22,7 +22,11 @@ model work on the simulated robot:
   it is detected. Which touch-downs these are is decided once, at construction
   (:attr:`PlanTracker.caught`): the whole-body QP, on the plan's state before the touch-down
   with its supports and a stop as its task, gives the trunk's deceleration a, and the
-  stopping distance is |v|^2 / 2a.
+  stopping distance is |v|^2 / 2a. That figure is the model's; the robot's trunk may not
+  stop (an unmodelled load on two front feet and the roller: the trunk slid 2 cm forward
+  while the clock waited for the rear feet on the way up, and a hip met the manway's edge).
+  So a wait also ends as a caught touch-down once the measured base has moved more than
+  ``max_stop_m`` since the wait began (:attr:`PlanTracker.run_on` counts these).
 - **Probing.** While the clock waits, the waiting contact point's reference moves down
   (world -z) at ``probe_speed_mps``, so a foot or roller that stopped a few mm short of the
   tray (tracking error) reaches it. The move is mapped to the limb's joints by a damped
@@ -201,6 +205,8 @@ class PlanTracker:
             (empty otherwise). The tracker then holds the pose it waited in.
         waited_s: total time the clock stood still, s.
         late_s: total time a caught touch-down's contact was late (the clock running), s.
+        run_on: waits that ended as caught touch-downs because the measured base moved more
+            than ``max_stop_m`` while the clock stood still.
         caught: (n_samples,) bool, the samples whose touch-down the clock does not wait for.
         stop_distance_m: the trunk's stopping distance before each touch-down, m, by sample
             (NaN where no contact touches down).
@@ -252,6 +258,8 @@ class PlanTracker:
         self.timed_out = ""
         self.waited_s = 0.0
         self.late_s = 0.0
+        self.run_on = 0
+        self._wait_from = np.full(3, np.nan)
         self._stance = self.plan.active[0].copy()
         self._late = np.zeros(_N, dtype=bool)
         self._kept = np.zeros(_N, dtype=bool)
@@ -309,7 +317,7 @@ class PlanTracker:
         elif not settling and self.identified is None and self._load_estimator.samples:
             self._identify_load()
         self._land_late(down)
-        waiting = self._advance(down)
+        waiting = self._advance(down, state.q)
         i = self.index
         moving = waiting.size == 0 and not self.done and not settling
         if settling:
@@ -359,8 +367,9 @@ class PlanTracker:
         self.wbc.set_base_inertia(trunk if load is None else loaded_inertia(trunk, load))
         self.load = load
 
-    def _advance(self, down: np.ndarray) -> np.ndarray:
-        """Move the plan clock one sample unless a planned touch-down is not yet detected.
+    def _advance(self, down: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
+        """Move the plan clock one sample unless a planned touch-down is not yet detected
+        (and the measured base ``q_measured`` holds still while it waits).
 
         Returns the contacts waited for (indices)."""
         plan = self.plan
@@ -374,6 +383,13 @@ class PlanTracker:
         arriving = np.flatnonzero(plan.active[nxt] & ~plan.active[self.index])
         missing = arriving[~down[arriving]]
         if missing.size and not self.timed_out and not self.caught[nxt]:
+            if self._wait_ticks == 0 or not np.isfinite(self._wait_from).all():
+                self._wait_from = q_measured[:3].copy()
+            # A non-finite measurement is no drift: the wait goes on.
+            drift = float(np.linalg.norm(q_measured[:3] - self._wait_from))
+            if drift > self.config.max_stop_m:
+                self.run_on += 1
+                return self._run_on(nxt, missing)
             self._wait_ticks += 1
             self.waited_s += plan.dt
             self._probe[missing] += self.config.probe_speed_mps * plan.dt
@@ -382,11 +398,16 @@ class PlanTracker:
             return missing
         if self.timed_out:
             return missing
+        return self._run_on(nxt, missing)
+
+    def _run_on(self, nxt: int, missing: np.ndarray) -> np.ndarray:
+        """The clock to sample ``nxt``; the contacts it sets down and are not yet detected
+        (``missing``) are late, and the supports they replace stay until they land."""
+        plan = self.plan
         self._wait_ticks = 0
         self.index = nxt
         leaving = self._stance & ~plan.active[nxt] & ~self._kept
         if missing.size:
-            # A caught touch-down, late: the supports it replaces stay until it lands.
             self._late[missing] = True
             self._kept |= leaving
             leaving[:] = False
