@@ -89,6 +89,7 @@ def test_an_inspection_point_in_a_manway_or_out_of_the_column_is_refused():
         ("trays[1].inspect=[{name='a b', position_m=[0.1, 0.45]}]", "letters, digits"),
         ("walk.start.position_m=[-0.3, 0.1]", "walk.start is the mission's"),
         ("walk.controller.arm_pose='low'", "arm_pose is the mission's"),
+        ("ascent.tracking.settle_s=0.5", "ascent.tracking.settle_s is the gather's"),
     ],
 )
 def test_a_malformed_column_file_is_a_clear_error(override, message):
@@ -142,5 +143,9 @@ def test_the_column_mission_goes_down_two_manways_inspects_and_returns_to_the_to
         states
     )
     assert all(change["cause"] for change in m["state_transitions"])
+    # Every transition starts from a gather, so each identifies its own trunk load.
+    transitions = [s for s in m["stages"] if s["stage"] in ("descent", "ascent")]
+    assert len(transitions) == 4
+    assert all(s["metrics"]["trunk_load"]["identified"] for s in transitions)
     for name in ("column", "fig8_tray0", "fig8_tray1", "fig6_tray0_down", "fig6_tray1_up"):
         assert (out / f"{name}.png").is_file()

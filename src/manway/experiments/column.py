@@ -252,6 +252,8 @@ class ColumnMissionConfig:
                 "walk.controller.arm_pose is the mission's: stowed on the top tray, low under "
                 "a tray above"
             )
+        if self.ascent.tracking.settle_s != TransitionRunConfig().tracking.settle_s:
+            raise ConfigError("ascent.tracking.settle_s is the gather's: set gather.settle_s")
         # Every walk and plan, checked now: a column where no plan fits is refused on load.
         column_legs(self)
 
@@ -580,8 +582,7 @@ class _ColumnJob(MainJob):
     def ascend(self, budget_s: float) -> Outcome:
         self.state = "ascend"
         leg = self.legs.up[self.tray]
-        assert leg is not None
-        self.up = leg.plan
+        assert leg is not None and leg.plan is not None
         self.scene = SceneTruth(self.plant, self.plant.column, self.tray - 1)
         # The climb is by the manway it passes, ahead of the robot the whole way up, and the
         # walk after it is on that manway's tray: the fix matches it from the start (matched
@@ -590,7 +591,10 @@ class _ColumnJob(MainJob):
         climbed = self.column_config.trays[self.tray - 1].manway
         assert climbed is not None
         self._map(climbed.manway(), self.tray - 1)
-        outcome = super().ascend(budget_s)
+        # Every ascent here starts from a gather (the main job's starts where its descent
+        # ended, on the plan's first pose): it is blended onto the plan and identifies its own
+        # load first, as a descent does.
+        outcome = self._track("ascent", leg.plan, self._from_gather(self.config.ascent))
         self.figure_runs[f"fig6_tray{self.tray - 1}_up"] = self.stages["ascent"]
         if outcome.event == CLIMBED:
             self.tray -= 1

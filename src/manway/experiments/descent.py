@@ -800,9 +800,15 @@ class MainJob:
             return Outcome(LANDED if stage == "descent" else CLIMBED, "four feet on the tray")
         return self._verdict(run.metrics, True)
 
+    def _from_gather(self, config: TransitionRunConfig) -> TransitionRunConfig:
+        """``config`` for a transition that starts where a gather left the feet: the robot is
+        blended onto the plan's first pose over the gather's ``settle_s`` (its load identified
+        there) before the clock starts."""
+        tracking = replace(config.tracking, settle_s=self.config.gather.settle_s)
+        return replace(config, tracking=tracking)
+
     def descend(self, budget_s: float) -> Outcome:
-        tracking = replace(self.config.descent.tracking, settle_s=self.config.gather.settle_s)
-        return self._track("descent", self.plan, replace(self.config.descent, tracking=tracking))
+        return self._track("descent", self.plan, self._from_gather(self.config.descent))
 
     def ascend(self, budget_s: float) -> Outcome:
         assert self.up is not None
