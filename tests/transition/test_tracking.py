@@ -211,13 +211,12 @@ def _mid_swing(plan, contact):
 
 
 @pytest.mark.parametrize("contact", ["FR", "RL", "roller"])
-def test_a_point_off_the_stance_keeps_its_world_path_under_a_base_off_the_plan(
-    robot, plan, contact
-):
+def test_a_foot_off_the_stance_keeps_its_world_path_under_a_base_off_the_plan(robot, plan, contact):
     """Two trackers with the same history; on the last tick one measures the base on the plan,
     the other 1.3 cm and 0.02 rad off it, with a foot (or the roller) in the air. Under the base
-    each measures, that point's reference is at the same place in the world; the plan's own
-    joints would put it more than a centimetre off."""
+    each measures, the foot's reference is at the same place in the world, where the plan's own
+    joints would put it more than a centimetre off. The roller is not held: it moves with the
+    base."""
     c = CONTACT_POINTS.index(contact)
     i = _mid_swing(plan, contact)
     frame = (tuple(robot.foot_frames) + (robot.roller_frames[0],))[c]
@@ -237,6 +236,9 @@ def test_a_point_off_the_stance_keeps_its_world_path_under_a_base_off_the_plan(
         q[:7] = measured.q[:7]
         robot.forward(q)
         points.append(robot.data.oMf[frame].translation.copy())
+    if contact == "roller":
+        assert np.linalg.norm(points[1] - points[0]) > 0.01
+        return
     # First order, re-solved every tick: under a millimetre of the 13 mm.
     np.testing.assert_allclose(points[1], points[0], atol=1e-3)
     uncorrected = plan.q[tick.index].copy()

@@ -47,15 +47,16 @@ model work on the simulated robot:
   correction decays with time constant ``release_tau_s`` (no step in the reference). The
   roller rolls and slides on the tray: only its height is latched (which also ends its
   probe, whose depth would otherwise press it into the tray for the whole stance).
-- **Swing paths held in the world.** A contact point off the stance (a swinging foot, the
-  roller in the air, a contact being probed down) passes within a centimetre or two of the
-  manway's edges and the tray above. Under the plan's joints it would carry the base's
-  tracking error with it (a centimetre of drift under an unmodelled load put a rear foot
-  against the top tray's underside on the way up). So its limb's reference is corrected, every
-  tick, so that under the *measured* base pose the point is where the plan puts it in the
-  world: with T_d and T_m the planned and measured base poses and p the point under the plan,
-  the limb moves it by T_d T_m^-1 p - p (the same damped least-squares step). A base on the
-  plan gives no correction.
+- **Swing paths held in the world.** A foot off the stance (swinging, or probed down) passes
+  within a centimetre or two of the manway's edges and the tray above. Under the plan's joints
+  it would carry the base's tracking error with it (a centimetre of drift under an unmodelled
+  load put a rear foot against the top tray's underside on the way up). So its leg's reference
+  is corrected, every tick, so that under the *measured* base pose the foot is where the plan
+  puts it in the world: with T_d and T_m the planned and measured base poses and p the foot
+  under the plan, the leg moves it by T_d T_m^-1 p - p (the same damped least-squares step).
+  A base on the plan gives no correction. The roller is not held so: what passes the edges
+  there is the arm's long links, not its end, and holding the end turned them towards the
+  edges (the extender's least clearance in the main job's ascent fell from 9.2 to 7.0 mm).
 
 Conventions: Pinocchio's (see :mod:`manway.robot.conventions`); contact points are the
 ``*_foot_site`` and ``roller_site`` frames (the spheres' centres), in
@@ -86,6 +87,7 @@ __all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_corrections"]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _N = len(CONTACT_POINTS)
 _ROLLER = CONTACT_POINTS.index(ROLLER)
+_FOOT = np.arange(_N) != _ROLLER
 #: The load's window takes every tenth tick: a sample costs about 0.08 ms, and the balance is
 #: static, so fifty samples over 0.5 s say what five hundred would.
 _LOAD_EVERY_TICKS = 10
@@ -473,8 +475,9 @@ class PlanTracker:
         # A latched point already includes whatever probing brought it down.
         self._probe[latched] = 0.0
         corrected = latched | (self._probe > 0.0)
-        # A non-finite measured base (the QP falls back on that tick) holds nothing.
-        held = ~self._stance if np.isfinite(q_measured[:7]).all() else np.zeros(_N, dtype=bool)
+        # Feet only (the module docstring); a non-finite measured base (the QP falls back on
+        # that tick) holds nothing.
+        held = ~self._stance & _FOOT if np.isfinite(q_measured[:7]).all() else np.zeros(_N, bool)
         indices = np.flatnonzero(corrected | held)
         if indices.size:
             model, data = self.robot.model, self.robot.data
