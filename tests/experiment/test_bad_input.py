@@ -51,6 +51,8 @@ def test_meaningless_values_are_refused_before_anything_runs(path, override, mes
         ["walk", "--wz", "nan", "--no-video"],
         ["walk", "--gait", "crawl", "--vy", "0.1", "--no-video"],
         ["walk", "--gait", "crawl", "--vx", "0.1", "--vy", "0.03", "--no-video"],
+        # Within the crawl's 0.3 rad/s, beyond the turn its strides allow (0.19 rad/s).
+        ["walk", "--gait", "crawl", "--wz", "0.25", "--no-video"],
     ],
 )
 def test_walk_commands_outside_the_gaits_range_exit_2(args, tmp_path, capsys):

@@ -25,6 +25,8 @@ from manway.errors import ConfigError
 from manway.experiments import EXPERIMENTS, descent, run
 from manway.experiments.result import RunResult
 from manway.geometry import TRAY_SPACING_M
+from manway.locomotion.crawl import turn_rate_limit_radps
+from manway.locomotion.leg_ik import LegGeometry
 from manway.transition import library
 
 #: Any TOML-like value (and None, which TOML has not but a caller's dict may).
@@ -132,7 +134,10 @@ def test_valid_random_walks_run_to_a_result(tmp_path: Path, gait, vx, vy, wz, du
     lateral = limits.max_lateral_speed_mps if gait == "crawl" else limits.max_speed_mps
     inside = max(1.0, math.hypot(vx, vy))
     vx, vy = vx / inside * limits.max_speed_mps, vy / inside * lateral
-    wz *= limits.max_yaw_rate_radps
+    turn = limits.max_yaw_rate_radps
+    if gait == "crawl":
+        turn = turn_rate_limit_radps(limits, LegGeometry())
+    wz *= turn
     table = {
         "experiment": "walk",
         "gait": gait,

@@ -318,6 +318,7 @@ class Crawl:
         com_offset_body_m: the CoM - base position the crawl plans with, (2,) body frame, m.
         touchdowns: every planned touchdown, planned and re-planned (x, y), in planning order.
         standing: the step under way is a stand (no leg swings).
+        max_yaw_rate_radps: the yaw-rate limit it walks with (:func:`turn_rate_limit_radps`).
     """
 
     name = "crawl"
