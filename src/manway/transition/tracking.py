@@ -391,7 +391,7 @@ class PlanTracker:
             drift = float(np.linalg.norm(q_measured[:3] - self._wait_from))
             if drift > self.config.max_stop_m:
                 self.run_on += 1
-                return self._run_on(nxt, missing)
+                return self._move_clock(nxt, missing)
             self._wait_ticks += 1
             self.waited_s += plan.dt
             self._probe[missing] += self.config.probe_speed_mps * plan.dt
@@ -400,9 +400,9 @@ class PlanTracker:
             return missing
         if self.timed_out:
             return missing
-        return self._run_on(nxt, missing)
+        return self._move_clock(nxt, missing)
 
-    def _run_on(self, nxt: int, missing: np.ndarray) -> np.ndarray:
+    def _move_clock(self, nxt: int, missing: np.ndarray) -> np.ndarray:
         """The clock to sample ``nxt``; the contacts it sets down and are not yet detected
         (``missing``) are late, and the supports they replace stay until they land."""
         plan = self.plan
