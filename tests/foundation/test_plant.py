@@ -5,6 +5,7 @@ import pytest
 
 from manway.errors import CommandError, ConfigError
 from manway.robot import ACTUATED_JOINTS
+from manway.robot.conventions import base_rotation
 from manway.sim.plant import MuJoCoPlant, PlantConfig
 from manway.types import MotorCommand
 
@@ -89,6 +90,29 @@ def test_deterministic_reset(robot):
             s = plant.step(_pd(robot.standing_q[7:] + 0.05))
         runs.append(s.q.copy())
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_the_state_follows_every_write_and_each_caller_owns_its_arrays(robot):
+    """The plant converts a state once however often it is read: a push written into qvel at
+    the same instant, or a teleport, is still what the next read returns, and a caller that
+    changes its arrays changes nobody else's."""
+    plant = MuJoCoPlant()
+    plant.reset()
+    for _ in range(20):
+        plant.step(_pd(robot.standing_q[7:]))
+    first = plant.state()
+    first.q[:] = 0.0
+    first.v[:] = 0.0
+    again = plant.state()
+    assert np.array_equal(again.q[7:], plant.data.qpos[7:]) and again.q[6] != 0.0
+    plant.data.qvel[0:2] += (0.3, -0.2)  # a push, as manway.sim.physics applies one
+    pushed = plant.state()
+    assert pushed.t == again.t
+    # The base's linear velocity is body frame in Pinocchio's convention.
+    assert np.allclose(base_rotation(pushed.q) @ pushed.v[0:3], plant.data.qvel[0:3], atol=1e-12)
+    assert not np.allclose(pushed.v[0:3], again.v[0:3])
+    plant.data.qpos[7] += 0.1
+    assert plant.state().q[7] == pytest.approx(again.q[7] + 0.1)
 
 
 @pytest.mark.parametrize(

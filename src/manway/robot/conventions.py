@@ -89,8 +89,11 @@ def wrap_angle(angle: float) -> float:
 def roll_pitch(q_pin: np.ndarray) -> tuple[float, float]:
     """Roll and pitch (rad) of the base of a Pinocchio configuration: the X and Y of its Z-Y-X
     angles."""
-    r = base_rotation(q_pin)
-    return float(np.arctan2(r[2, 1], r[2, 2])), float(-np.arcsin(np.clip(r[2, 0], -1.0, 1.0)))
+    # The rotation's last row alone, on floats (the fall monitor asks every tick).
+    x, y, z, w = np.asarray(q_pin[3:7], dtype=float).tolist()
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    r20, r21, r22 = s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)
+    return math.atan2(r21, r22), -math.asin(min(max(r20, -1.0), 1.0))
 
 
 def q_mj_to_pin(qpos: np.ndarray) -> np.ndarray:

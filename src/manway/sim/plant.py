@@ -89,6 +89,8 @@ class MuJoCoPlant:
         self._geom_body_names = [m.body(m.geom_bodyid[g]).name or "world" for g in range(m.ngeom)]
         self._contacts: list[Contact] = []
         self._contacts_time = -1.0
+        self._state_key: tuple[float, bytes, bytes] | None = None
+        self._state_q = self._state_v = np.empty(0)
         self.reset()
 
     def reset(self, keyframe: str = "standing", q: np.ndarray | None = None) -> RobotState:
@@ -115,9 +117,15 @@ class MuJoCoPlant:
         self.data.ctrl[:] = 0.0
 
     def state(self) -> RobotState:
-        """The measured state, in Pinocchio's conventions."""
-        q = q_mj_to_pin(self.data.qpos)
-        return RobotState(q=q, v=v_mj_to_pin(q, self.data.qvel), t=float(self.data.time))
+        """The measured state, in Pinocchio's conventions (its own arrays on every call)."""
+        d = self.data
+        # The loop's scorers read the state several times a tick: it is converted once per
+        # state. The key is the raw state itself, so any write to qpos or qvel (a push) is seen.
+        key = (d.time, d.qpos.tobytes(), d.qvel.tobytes())
+        if key != self._state_key:
+            q = q_mj_to_pin(d.qpos)
+            self._state_q, self._state_v, self._state_key = q, v_mj_to_pin(q, d.qvel), key
+        return RobotState(q=self._state_q.copy(), v=self._state_v.copy(), t=float(d.time))
 
     def set_state(self, state: RobotState) -> None:
         """Teleport the simulation to a state (tests, initialisation from a plan)."""
@@ -212,24 +220,30 @@ class MuJoCoPlant:
             return self._contacts
         out: list[Contact] = []
         m, d = self.model, self.data
-        wrench = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            mujoco.mj_contactForce(m, d, i, wrench)
-            frame = c.frame.reshape(3, 3)
-            # wrench[:3] is in the contact frame, whose first row is the normal (geom1 -> geom2).
-            force = frame.T @ wrench[:3]
-            g1, g2 = c.geom1, c.geom2
-            out.append(
-                Contact(
-                    body1=self._geom_body_names[g1],
-                    body2=self._geom_body_names[g2],
-                    geom1=self._geom_names[g1],
-                    geom2=self._geom_names[g2],
-                    position_world=c.pos.copy(),
-                    normal_world=frame[0].copy(),
-                    force_world=force,
+        n = d.ncon
+        if n:
+            # The contact list's fields as arrays, copied once: indexing d.contact[i] builds a
+            # wrapper per contact.
+            con = d.contact
+            frames = con.frame.reshape(n, 3, 3).copy()
+            positions = con.pos.copy()
+            bodies, names = self._geom_body_names, self._geom_names
+            wrench = np.zeros(6)
+            for i, (g1, g2) in enumerate(zip(con.geom1.tolist(), con.geom2.tolist(), strict=True)):
+                mujoco.mj_contactForce(m, d, i, wrench)
+                # wrench[:3] is in the contact frame, whose first row is the normal (geom1 ->
+                # geom2).
+                frame = frames[i]
+                out.append(
+                    Contact(
+                        body1=bodies[g1],
+                        body2=bodies[g2],
+                        geom1=names[g1],
+                        geom2=names[g2],
+                        position_world=positions[i],
+                        normal_world=frame[0],
+                        force_world=frame.T @ wrench[:3],
+                    )
                 )
-            )
         self._contacts, self._contacts_time = out, self.data.time
         return out
