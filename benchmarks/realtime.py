@@ -38,8 +38,20 @@ loop (count and longest, per generation). The recordings are frozen out of the c
 controller holds; the replays report the collections they saw. The process is single-threaded
 (BLAS threads 1: ``OPENBLAS_NUM_THREADS=1``), so it runs on one core.
 
+Paced replays (``--pace sleep`` or ``--pace spin``): the default backend's QP and tick replays
+run again with each call starting at its 1 ms period's start, as on the robot, whose loop waits
+for its timer between ticks: by sleeping (``sleep``: the core may idle, its caches cool) or by
+spinning (``spin``: the core stays busy). Printed beside the back-to-back rows, with the paced
+figures' ratio to them. ``--fifo`` runs the paced replays under ``SCHED_FIFO`` (priority
+:data:`FIFO_PRIORITY`) pinned to the last CPU, as a real-time controller runs; it needs the right
+to (root or ``CAP_SYS_NICE``). Linux throttles real-time threads to ``sched_rt_runtime_us`` per
+``sched_rt_period_us`` (950 of 1000 ms by default), so a FIFO thread that never sleeps stalls for
+the rest of every second: ``--fifo`` takes ``--pace sleep`` (``spin`` only where the throttle is
+off, runtime -1).
+
     python benchmarks/realtime.py [--seconds 4] [--passes 3]
         [--only trot,crawl,switch,approach,down,up] [--approach-seconds 8]
+        [--pace none|sleep|spin] [--fifo]
 """
 
 from __future__ import annotations
@@ -48,6 +60,7 @@ import argparse
 import contextlib
 import dataclasses
 import gc
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -82,6 +95,14 @@ from manway.types import MotorCommand, Observation, RobotState
 QP_P99_MS = 0.25
 TICK_P99_MS = 0.5
 TICK_MAX_MS = 1.0
+#: The control period the paced replays keep, s.
+PERIOD_S = 1e-3
+#: A paced sleep ends this long before its period starts and the rest is spun: the kernel wakes
+#: a sleeper 50-100 us late here.
+WAKE_EARLY_S = 2e-4
+#: The real-time priority of ``--fifo`` (of 1-99): above every ordinary thread, below the
+#: kernel's own real-time threads (99).
+FIFO_PRIORITY = 80
 #: Every how many recorded problems the cold-start floor is timed (it sets a solver up each).
 COLD_EVERY = 10
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -443,7 +464,77 @@ def trajectories(
 
 
 # --------------------------------------------------------------------------------- time
-def _time_qp(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray, int]:
+class Pacer:
+    """Starts each call at its period's start (``mode`` "sleep" or "spin", see the module
+    docstring); "none" lets the calls run back to back. A call that overruns its period leaves
+    the grid where it is: the next one starts at once, as a timer-driven loop's would."""
+
+    def __init__(self, mode: str = "none") -> None:
+        self.mode = mode
+        self._next_s: float | None = None
+
+    def wait(self) -> None:
+        if self.mode == "none":
+            return
+        now = time.perf_counter()
+        self._next_s = now if self._next_s is None else self._next_s + PERIOD_S
+        if self.mode == "sleep" and self._next_s - now > WAKE_EARLY_S:
+            time.sleep(self._next_s - now - WAKE_EARLY_S)
+        while time.perf_counter() < self._next_s:
+            pass
+
+
+@contextlib.contextmanager
+def _scheduled(fifo: bool) -> Iterator[None]:
+    """With ``fifo``, the process runs under SCHED_FIFO pinned to its last CPU inside, and as
+    before after; without, nothing changes."""
+    if not fifo:
+        yield
+        return
+    cpus, policy, param = os.sched_getaffinity(0), os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setaffinity(0, {max(cpus)})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+    except PermissionError:
+        os.sched_setaffinity(0, cpus)
+        raise SystemExit(
+            "--fifo needs the right to real-time scheduling (root or CAP_SYS_NICE)"
+        ) from None
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)
+        os.sched_setaffinity(0, cpus)
+
+
+def _rt_limits() -> tuple[int, int] | None:
+    """The kernel's real-time throttle (module docstring): runtime and period, us (runtime -1:
+    none), or None where the kernel does not say."""
+    try:
+        runtime = int(Path("/proc/sys/kernel/sched_rt_runtime_us").read_text())
+        period = int(Path("/proc/sys/kernel/sched_rt_period_us").read_text())
+    except (OSError, ValueError):
+        return None
+    return runtime, period
+
+
+def _throttled() -> bool:
+    limits = _rt_limits()
+    return limits is None or limits[0] >= 0
+
+
+def _rt_throttle() -> str:
+    limits = _rt_limits()
+    if limits is None:
+        return "the kernel's real-time throttle unknown"
+    if limits[0] < 0:
+        return "real-time threads not throttled"
+    return f"real-time threads throttled to {limits[0] / 1e3:g} ms per {limits[1] / 1e3:g} ms"
+
+
+def _time_qp(
+    rec: Recording, solver: str, pacer: Pacer | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Wall and CPU time (s) of each recorded problem's solve, and how many failed."""
     P, g, K, lower, upper, n_eq, pattern, settings = rec.setup
     backend = make_backend(solver, P, g, K, lower, upper, n_eq, pattern, settings)
@@ -451,8 +542,10 @@ def _time_qp(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray, int]:
     n = len(rec.problems)
     wall, cpu = np.empty(n), np.empty(n)
     failed = 0
+    pacer = pacer or Pacer()
     for k in range(n):
         data = rec.problem(k, buffer)
+        pacer.wait()
         w0, c0 = time.perf_counter(), time.thread_time()
         solution = backend.solve(*data)
         cpu[k] = time.thread_time() - c0
@@ -461,14 +554,16 @@ def _time_qp(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray, int]:
     return wall, cpu, failed
 
 
-def _time_ticks(rec: Recording, solver: str) -> tuple[np.ndarray, np.ndarray, int]:
+def _time_ticks(
+    rec: Recording, solver: str, pacer: Pacer | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Wall and CPU time (s) of each tick of a fresh controller fed the recorded observations,
     and how many of its QPs fell back."""
-    return _time_ticks_and_controller(rec, solver)[:3]
+    return _time_ticks_and_controller(rec, solver, pacer)[:3]
 
 
 def _time_ticks_and_controller(
-    rec: Recording, solver: str
+    rec: Recording, solver: str, pacer: Pacer | None = None
 ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """:func:`_time_ticks`, and the wall time (s) of the :class:`Controller` step inside each
     tick as its TickInfo gives it (NaN for the plan tracker)."""
@@ -477,8 +572,10 @@ def _time_ticks_and_controller(
     wall, cpu, inner = np.empty(n), np.empty(n), np.full(n, np.nan)
     failed = 0
     collections: list[tuple[int, float]] = []
+    pacer = pacer or Pacer()
     with _collections(collections):
         for k, observation in enumerate(rec.observations):
+            pacer.wait()
             w0, c0 = time.perf_counter(), time.thread_time()
             _, info = controller.step(observation)
             cpu[k] = time.thread_time() - c0
@@ -617,6 +714,18 @@ def _row(label: str, run: tuple[np.ndarray, np.ndarray, int], floor_cpu_ms: floa
     )
 
 
+def _paced_ratios(
+    free: tuple[np.ndarray, np.ndarray, int], paced: tuple[np.ndarray, np.ndarray, int], mode: str
+) -> str:
+    """The paced ticks' p50 and p99 over the back-to-back ones', wall and CPU."""
+    cells = [
+        f"{name} p50 {np.percentile(b, 50) / np.percentile(a, 50):.2f}x, p99 "
+        f"{np.percentile(b, 99) / np.percentile(a, 99):.2f}x"
+        for name, a, b in (("wall", free[0], paced[0]), ("cpu", free[1], paced[1]))
+    ]
+    return f"  ticks paced at 1 kHz ({mode}) over back to back: {'; '.join(cells)}"
+
+
 def _verdict(wall_ms: float, cpu_ms: float, target_ms: float) -> str:
     return f"wall {'met' if wall_ms <= target_ms else 'MISSED'}, cpu " + (
         "met" if cpu_ms <= target_ms else "MISSED"
@@ -631,12 +740,24 @@ def main() -> None:
     parser.add_argument("--approach-seconds", type=float, default=8.0, help="approach run, s")
     parser.add_argument("--record-solver", default=DEFAULT_SOLVER, choices=sorted(SOLVERS))
     parser.add_argument("--solvers", default=",".join(sorted(SOLVERS)))
+    parser.add_argument("--pace", default="none", choices=("none", "sleep", "spin"))
+    parser.add_argument("--fifo", action="store_true", help="replays under SCHED_FIFO")
     args = parser.parse_args()
+    if args.fifo and (args.pace == "none" or (args.pace == "spin" and _throttled())):
+        parser.error(
+            "--fifo runs the paced replays only, and a FIFO thread that never sleeps is "
+            "throttled: give --pace sleep (or spin where real-time threads are not throttled)"
+        )
     solvers = args.solvers.split(",")
     robot = RobotModel()
     # Per backend, one row per trajectory: p99 and max of the QP, then of the tick, each wall
     # then CPU, ms.
     worst: dict[str, list[list[float]]] = {s: [] for s in solvers}
+    paced_key = f"{DEFAULT_SOLVER}, paced ({args.pace}{', FIFO' if args.fifo else ''})"
+    if args.pace != "none":
+        worst[paced_key] = []
+    if args.fifo:
+        print(f"paced replays under SCHED_FIFO {FIFO_PRIORITY} on one CPU; {_rt_throttle()}")
     header = (
         f"{'':18s}{'p50':>7s}{'p99':>7s}{'max':>7s}{'>1ms':>6s} |{'p50':>7s}{'p99':>7s}"
         f"{'max':>7s}{'>1ms':>6s} |{'fail':>5s} |{'floors':>7s}"
@@ -647,12 +768,20 @@ def main() -> None:
     for label, rec in records:
         qp_runs: dict[str, list] = {s: [] for s in solvers}
         tick_runs: dict[str, list] = {s: [] for s in solvers}
+        paced_runs: dict[str, list] = {"qp": [], "tick": []}
         for _ in range(args.passes):
             for solver in solvers:
                 qp_runs[solver].append(_time_qp(rec, solver))
                 tick_runs[solver].append(_time_ticks(rec, solver))
+            if args.pace != "none":
+                with _scheduled(args.fifo):
+                    paced_runs["qp"].append(_time_qp(rec, DEFAULT_SOLVER, Pacer(args.pace)))
+                    paced_runs["tick"].append(_time_ticks(rec, DEFAULT_SOLVER, Pacer(args.pace)))
         qp = {s: _best(r) for s, r in qp_runs.items()}
         ticks = {s: _best(r) for s, r in tick_runs.items()}
+        if args.pace != "none":
+            qp[paced_key] = _best(paced_runs["qp"])
+            ticks[paced_key] = _best(paced_runs["tick"])
         fastest = min(solvers, key=lambda s: np.percentile(qp[s][1], 99))
         pin_wall, pin_cpu = (_stats(t) for t in _pinocchio_floor(robot, rec))
         cold_wall, cold_cpu = (_stats(t) for t in _cold_floor(rec, fastest))
@@ -669,6 +798,10 @@ def main() -> None:
             print(_row(f"QP {solver}", qp[solver], cold_cpu[0]))
         for solver in solvers:
             print(_row(f"tick {solver}", ticks[solver], pin_cpu[0]))
+        if args.pace != "none":
+            print(_row(f"QP {DEFAULT_SOLVER} paced", qp[paced_key], cold_cpu[0]))
+            print(_row(f"tick {DEFAULT_SOLVER} paced", ticks[paced_key], pin_cpu[0]))
+            print(_paced_ratios(ticks[DEFAULT_SOLVER], ticks[paced_key], args.pace))
         print("floors: cpu p99 over the cold QP's cpu p50 (QP rows), over Pinocchio's (ticks)")
         if rec.name == "approach" and DEFAULT_SOLVER in solvers:
             inner = _time_ticks_and_controller(rec, DEFAULT_SOLVER)[3]
@@ -681,11 +814,11 @@ def main() -> None:
         loops[rec.name] = closed_loop(rec)
         for line in _closed_loop_lines(loops[rec.name]):
             print(line)
-        for solver in solvers:
-            worst[solver].append(
+        for key in worst:
+            worst[key].append(
                 [
                     1e3 * f(times)
-                    for times in (*qp[solver][:2], *ticks[solver][:2])
+                    for times in (*qp[key][:2], *ticks[key][:2])
                     for f in (lambda t: np.percentile(t, 99), np.max)
                 ]
             )
@@ -695,11 +828,11 @@ def main() -> None:
         f"{QP_P99_MS}, tick p99 <= {TICK_P99_MS}, tick max <= {TICK_MAX_MS}"
     )
     print(f"{'':12s}{'QP p99':>16s}{'QP max':>16s}{'tick p99':>16s}{'tick max':>16s}")
-    for solver in solvers:
-        w = np.max(worst[solver], axis=0)
+    for key, rows in worst.items():
+        w = np.max(rows, axis=0)
         # Columns of w: QP wall p99, max, QP cpu p99, max, tick wall p99, max, tick cpu p99, max.
         cells = "".join(f"{w[i]:8.3f}/{w[i + 2]:<7.3f}" for i in (0, 1, 4, 5))
-        print(f"{solver:12s}{cells}")
+        print(f"{key}\n{'':12s}{cells}" if len(key) > 12 else f"{key:12s}{cells}")
         print(
             f"{'':12s}QP p99 {_verdict(w[0], w[2], QP_P99_MS)}; tick p99 "
             f"{_verdict(w[4], w[6], TICK_P99_MS)}; tick max {_verdict(w[5], w[7], TICK_MAX_MS)}"
