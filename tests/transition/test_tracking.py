@@ -44,6 +44,8 @@ def _first_touchdown(plan, contact):
         ("settle_s", float("inf")),
         ("max_stop_m", 0.0),
         ("max_stop_m", float("nan")),
+        ("max_liftoff_error_m", 0.0),
+        ("max_liftoff_error_m", float("inf")),
         ("load_window_s", -0.5),
         ("max_load_kg", 0.0),
         ("max_load_moment_kgm", float("inf")),
@@ -420,3 +422,77 @@ def test_the_settle_identifies_a_load_within_its_bounds(robot, plan, window_s, b
     assert abs(tracker.identified.mass_kg) < 0.01
     assert tracker.identified_applied == (bound_kg > 1.0)
     assert (tracker.load is tracker.identified) == (bound_kg > 1.0)
+
+
+def _liftoff_of(plan, contacts):
+    """The sample where exactly ``contacts`` lift off."""
+    wanted = np.isin(CONTACT_POINTS, contacts)
+    departures = plan.active[:-1] & ~plan.active[1:]
+    return int(np.flatnonzero((departures == wanted).all(axis=1))[0]) + 1
+
+
+def _to_before(tracker, plan, sample):
+    """The tracker fed the plan's states, every contact seen as planned, to ``sample`` - 1."""
+    while tracker.index < sample - 1:
+        i = tracker.index
+        tracker.step(_observed(_state(plan, i), plan.active[i] | plan.active[i + 1]))
+
+
+def test_a_liftoff_is_held_while_the_base_is_off_the_plan(robot, plan):
+    """The front feet are due to lift off with the base measured 3 cm off the plan: the clock
+    holds, the feet stay in stance and the reference stands still, until the base is back
+    within max_liftoff_error_m; then they lift off."""
+    lift = _liftoff_of(plan, ["FR", "FL"])
+    tracker = PlanTracker(robot, plan)
+    assert tracker.holdable[lift]
+    _to_before(tracker, plan, lift)
+    seen = plan.active[lift - 1] | plan.active[lift]
+    front = np.isin(CONTACT_POINTS, ["FR", "FL"])
+    for _ in range(150):
+        pushed = _state(plan, lift - 1)
+        pushed.q[0] += 0.03
+        _, tick = tracker.step(_observed(pushed, seen))
+        assert tick.index == lift - 1 and set(tick.waiting) == {"FR", "FL"}
+        assert tick.stance[front].all()
+    assert tracker.held_s == pytest.approx(0.150)
+    back = _state(plan, lift - 1)
+    back.q[0] += 0.015
+    _, tick = tracker.step(_observed(back, seen))
+    assert tick.index == lift and not tick.waiting and not tick.stance[front].any()
+    assert tracker.held_run_on == 0 and tracker.timed_out == ""
+
+
+def test_a_hold_that_runs_out_lifts_off(robot, plan):
+    """A base that stays off the plan (a load the QP cannot pull back) delays the lift-off by
+    max_wait_s, not forever."""
+    lift = _liftoff_of(plan, ["FR", "FL"])
+    tracker = PlanTracker(robot, plan, TrackingConfig(max_wait_s=0.1))
+    _to_before(tracker, plan, lift)
+    seen = plan.active[lift - 1] | plan.active[lift]
+    ticks = 0
+    while tracker.index < lift and ticks < 200:
+        off = _state(plan, tracker.index)
+        off.q[1] += 0.025
+        tracker.step(_observed(off, seen))
+        ticks += 1
+    assert ticks == pytest.approx(101, abs=1) and tracker.held_run_on == 1
+    assert tracker.timed_out == ""
+
+
+def test_no_liftoff_is_held_on_fewer_than_three_feet(robot, plan):
+    """The down plan lifts the roller as the rear feet land, the trunk at 0.45 m/s on the two
+    front feet and the roller: a stop there is no safe state, so a base off the plan does not
+    hold it (the rear feet seen, the clock runs on)."""
+    lift = _liftoff_of(plan, ["roller"])
+    tracker = PlanTracker(robot, plan)
+    assert tracker.holdable[
+        [_liftoff_of(plan, ["FR", "FL"]), _liftoff_of(plan, ["RR", "RL"])]
+    ].all()
+    assert not tracker.holdable[lift]
+    _to_before(tracker, plan, lift)
+    off = _state(plan, lift - 1)
+    off.q[0] -= 0.03
+    seen = plan.active[lift - 1] | plan.active[lift]
+    for _ in range(TrackingConfig().debounce_ticks + 1):
+        _, tick = tracker.step(_observed(off, seen))
+    assert tick.index >= lift and tracker.held_s == 0.0

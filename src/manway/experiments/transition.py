@@ -27,8 +27,10 @@ for a mission that arrives at the plan's start by other means
   ``clearance_every_ms``. The feet and the roller stand on those plates, so their distance is
   zero whenever they do;
 - ``max_torque_ratio``: the largest |tau| / limit the drivers applied; the duration (simulated
-  and wall clock), the time the plan clock waited for touch-downs, and the time a caught
-  touch-down's contact was late (the clock running on: ``late_touchdown_s``).
+  and wall clock), the time the plan clock waited for touch-downs, the time a caught
+  touch-down's contact was late (the clock running on: ``late_touchdown_s``), and the time it
+  held lift-offs with the base off the plan (``liftoffs_held_s``; ``liftoff_holds_run_on``:
+  holds that ran out and lifted off).
 """
 
 from __future__ import annotations
@@ -503,6 +505,8 @@ def transition_metrics(
         "waited_for_touchdown_s": float(tracker.waited_s),
         "late_touchdown_s": float(tracker.late_s),
         "waits_run_on": int(tracker.run_on),
+        "liftoffs_held_s": float(tracker.held_s),
+        "liftoff_holds_run_on": int(tracker.held_run_on),
         "trunk_load": _load_metrics(tracker),
         "duration_s": _transition_time(a["t"], idx, plan),
         "simulated_s": float(a["t"][-1] - a["t"][0]) + plan.dt,

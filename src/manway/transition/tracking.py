@@ -27,6 +27,17 @@ model work on the simulated robot:
   while the clock waited for the rear feet on the way up, and a hip met the manway's edge).
   So a wait also ends as a caught touch-down once the measured base has moved more than
   ``max_stop_m`` since the wait began (:attr:`PlanTracker.run_on` counts these).
+- **Lift-offs held while the base is off the plan.** A support lifts off only with the
+  measured base within ``max_liftoff_error_m`` of the plan's: further off, the clock stops in
+  front of the lift-off, on the supports it still has, until the QP has brought the base back
+  (at most ``max_wait_s``; then it runs on). The arm's links and the legs pass the manway's
+  edges with the plan's clearance, about a centimetre once tracked, and they move with the
+  base: lifting a support with the base pushed 2-3 cm off it left the robot on fewer supports
+  to recover with, and the forearm met the edge (a push of 0.2-0.3 m/s just before the up
+  plan's rear feet lift, at 0.49 m/s, as the roller lands). The clock only stops where three
+  or more feet stand before the lift-off (:attr:`PlanTracker.holdable`): on fewer (the down
+  plan's two front feet and roller, the rear feet landing) a stop is not a safe state, and
+  holding there took the base 10 cm off the plan.
 - **Probing.** While the clock waits, the waiting contact point's reference moves down
   (world -z) at ``probe_speed_mps``, so a foot or roller that stopped a few mm short of the
   tray (tracking error) reaches it. The move is mapped to the limb's joints by a damped
@@ -78,7 +89,7 @@ from manway.control.trunk_load import TrunkLoad, TrunkLoadEstimator, loaded_iner
 from manway.control.wbc import WBCConfig, WBCResult, WholeBodyQP
 from manway.errors import CommandError, ConfigError, SolveError
 from manway.robot import RobotModel
-from manway.robot.names import CONTACT_POINTS, ROLLER
+from manway.robot.names import CONTACT_POINTS, FEET, ROLLER
 from manway.transition.plan_file import TransitionPlan
 from manway.types import MotorCommand, Observation, RobotState
 
@@ -108,6 +119,10 @@ class TrackingConfig:
     max_stop_m: the longest stopping distance of the plan's trunk, before a touch-down, at
         which a late contact stops the clock, m; beyond it the clock runs on (a caught
         touch-down, see the module docstring).
+    max_liftoff_error_m: the furthest the measured base may be from the plan's when a
+        support lifts off, m; further, the clock holds the lift-off (module docstring). The
+        plans' own gap to the edges (``env_clearance_m``, 2 cm): a base further off has used
+        it up.
     settle_s: before the clock starts, the reference moves from the robot's first measured
         configuration to the plan's first sample over this long (a minimum-jerk blend on the
         configuration manifold), s (>= 0): for a robot that starts near, not at, the plan's
@@ -130,6 +145,7 @@ class TrackingConfig:
     release_tau_s: float = 0.15
     damping_m: float = 0.01
     max_stop_m: float = 0.01
+    max_liftoff_error_m: float = 0.02
     settle_s: float = 0.0
     load_window_s: float = 0.5
     max_load_kg: float = 5.0
@@ -155,10 +171,10 @@ class TrackingConfig:
 class TrackerTick:
     """What one tick did: the plan sample used, the stance set, the wait state, the QP result.
 
-    index: plan sample tracked. stance: (5,) bool, CONTACT_POINTS order. waiting: contacts the clock
-    waits for (names, empty when running). q_d: the corrected configuration reference (nq,).
-    late: contacts planned down at a caught touch-down and not yet detected (names; the clock
-    runs on).
+    index: plan sample tracked. stance: (5,) bool, CONTACT_POINTS order. waiting: contacts
+    the clock waits for (names, empty when running): a touch-down not yet detected, or a
+    lift-off held. q_d: the corrected configuration reference (nq,). late: contacts planned
+    down at a caught touch-down and not yet detected (names; the clock runs on).
     """
 
     index: int
@@ -205,10 +221,14 @@ class PlanTracker:
         done: the clock has reached the plan's last sample (it then holds it).
         timed_out: the contact whose touch-down was waited for longer than ``max_wait_s``
             (empty otherwise). The tracker then holds the pose it waited in.
-        waited_s: total time the clock stood still, s.
+        waited_s: total time the clock stood still for a touch-down, s.
         late_s: total time a caught touch-down's contact was late (the clock running), s.
         run_on: waits that ended as caught touch-downs because the measured base moved more
             than ``max_stop_m`` while the clock stood still.
+        held_s: total time the clock held a lift-off with the base off the plan, s;
+            held_run_on: holds that reached ``max_wait_s`` and lifted off.
+        holdable: (n_samples,) bool, the samples in front of which the clock may hold a
+            lift-off (three or more feet stand on the sample before).
         caught: (n_samples,) bool, the samples whose touch-down the clock does not wait for.
         stop_distance_m: the trunk's stopping distance before each touch-down, m, by sample
             (NaN where no contact touches down).
@@ -251,6 +271,9 @@ class PlanTracker:
         self.load: TrunkLoad | None = None
         self.stop_distance_m = self._stop_distances()
         self.caught = self.stop_distance_m > config.max_stop_m
+        feet_down = plan.active[:, : len(FEET)].sum(axis=1)
+        self.holdable = np.zeros(plan.t.size, dtype=bool)
+        self.holdable[1:] = feet_down[:-1] >= 3
         self.reset()
 
     def reset(self) -> None:
@@ -261,6 +284,9 @@ class PlanTracker:
         self.waited_s = 0.0
         self.late_s = 0.0
         self.run_on = 0
+        self.held_s = 0.0
+        self.held_run_on = 0
+        self._hold_ticks = 0
         self._wait_from = np.full(3, np.nan)
         self._stance = self.plan.active[0].copy()
         self._late = np.zeros(_N, dtype=bool)
@@ -382,6 +408,18 @@ class PlanTracker:
             self.done = True
             return np.zeros(0, dtype=int)
         nxt = self.index + 1
+        leaving = np.flatnonzero(self._stance & ~plan.active[nxt] & ~self._kept)
+        if leaving.size and self.holdable[nxt] and not self.timed_out:
+            off = float(np.linalg.norm(q_measured[:3] - plan.q[self.index, :3]))
+            # A non-finite measurement is not off the plan: the wait for touch-downs decides.
+            if off > self.config.max_liftoff_error_m:
+                if self._hold_ticks < self._max_wait_ticks:
+                    self._hold_ticks += 1
+                    self.held_s += plan.dt
+                    return leaving
+                if self._hold_ticks == self._max_wait_ticks:
+                    self._hold_ticks += 1
+                    self.held_run_on += 1
         arriving = np.flatnonzero(plan.active[nxt] & ~plan.active[self.index])
         missing = arriving[~down[arriving]]
         if missing.size and not self.timed_out and not self.caught[nxt]:
@@ -407,6 +445,7 @@ class PlanTracker:
         (``missing``) are late, and the supports they replace stay until they land."""
         plan = self.plan
         self._wait_ticks = 0
+        self._hold_ticks = 0
         self.index = nxt
         leaving = self._stance & ~plan.active[nxt] & ~self._kept
         if missing.size:
