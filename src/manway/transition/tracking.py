@@ -33,11 +33,11 @@ model work on the simulated robot:
   (at most ``max_wait_s``; then it runs on). The arm's links and the legs pass the manway's
   edges with the plan's clearance, about a centimetre once tracked, and they move with the
   base: lifting a support with the base pushed 2-3 cm off it left the robot on fewer supports
-  to recover with, and the forearm met the edge (a push of 0.2-0.3 m/s just before the up
-  plan's rear feet lift, at 0.49 m/s, as the roller lands). The clock only stops where three
-  or more feet stand before the lift-off (:attr:`PlanTracker.holdable`): on fewer (the down
-  plan's two front feet and roller, the rear feet landing) a stop is not a safe state, and
-  holding there took the base 10 cm off the plan.
+  to recover with, and the forearm met the edge (a push of 0.29 m/s 0.19 s before the up
+  plan's rear feet lift, the trunk at 0.49 m/s as the roller lands). The clock only stops
+  where three or more feet stand before the lift-off (:attr:`PlanTracker.holdable`): on fewer
+  (the down plan's two front feet and roller, the rear feet landing) a stop is not a safe
+  state: a trial that held there took the base 10 cm off the plan.
 - **Probing.** While the clock waits, the waiting contact point's reference moves down
   (world -z) at ``probe_speed_mps``, so a foot or roller that stopped a few mm short of the
   tray (tracking error) reaches it. The move is mapped to the limb's joints by a damped
