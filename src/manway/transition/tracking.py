@@ -90,6 +90,7 @@ from manway.control.wbc import WBCConfig, WBCResult, WholeBodyQP
 from manway.errors import CommandError, ConfigError, SolveError
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET, ROLLER
+from manway.transition.config import TransitionConfig
 from manway.transition.plan_file import TransitionPlan
 from manway.types import MotorCommand, Observation, RobotState
 
@@ -145,7 +146,7 @@ class TrackingConfig:
     release_tau_s: float = 0.15
     damping_m: float = 0.01
     max_stop_m: float = 0.01
-    max_liftoff_error_m: float = 0.02
+    max_liftoff_error_m: float = TransitionConfig.env_clearance_m
     settle_s: float = 0.0
     load_window_s: float = 0.5
     max_load_kg: float = 5.0
