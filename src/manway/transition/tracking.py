@@ -229,7 +229,7 @@ class PlanTracker:
         held_s: total time the clock held a lift-off with the base off the plan, s;
             held_run_on: holds that reached ``max_wait_s`` and lifted off.
         holdable: (n_samples,) bool, the samples in front of which the clock may hold a
-            lift-off (three or more feet stand on the sample before).
+            lift-off (one lifts off there, and three or more feet stand on the sample before).
         caught: (n_samples,) bool, the samples whose touch-down the clock does not wait for.
         stop_distance_m: the trunk's stopping distance before each touch-down, m, by sample
             (NaN where no contact touches down).
@@ -272,9 +272,11 @@ class PlanTracker:
         self.load: TrunkLoad | None = None
         self.stop_distance_m = self._stop_distances()
         self.caught = self.stop_distance_m > config.max_stop_m
-        feet_down = plan.active[:, : len(FEET)].sum(axis=1)
+        before = plan.active[:-1]
         self.holdable = np.zeros(plan.t.size, dtype=bool)
-        self.holdable[1:] = feet_down[:-1] >= 3
+        self.holdable[1:] = (before & ~plan.active[1:]).any(axis=1) & (
+            before[:, : len(FEET)].sum(axis=1) >= 3
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -409,8 +411,11 @@ class PlanTracker:
             self.done = True
             return np.zeros(0, dtype=int)
         nxt = self.index + 1
-        leaving = np.flatnonzero(self._stance & ~plan.active[nxt] & ~self._kept)
-        if leaving.size and self.holdable[nxt] and not self.timed_out:
+        # Only a plan's lift-off sample is holdable, so the rest of the tick pays one lookup.
+        leaving = np.zeros(0, dtype=int)
+        if self.holdable[nxt] and not self.timed_out:
+            leaving = np.flatnonzero(self._stance & ~plan.active[nxt] & ~self._kept)
+        if leaving.size:
             off = float(np.linalg.norm(q_measured[:3] - plan.q[self.index, :3]))
             # A non-finite measurement is not off the plan: the wait for touch-downs decides.
             if off > self.config.max_liftoff_error_m:
