@@ -111,6 +111,9 @@ def _check_cone(forces: np.ndarray, mask: np.ndarray, config: WBCConfig) -> None
         ("w_force_tangential", float("inf")),
         ("foot_normal_world", (0.0, float("nan"), 1.0)),
         ("solver", True),
+        ("joint_friction", 1),
+        ("friction_velocity_radps", 0.0),
+        ("friction_velocity_radps", float("inf")),
     ],
 )
 def test_config_rejects_bad_values_naming_the_field(field: str, value: object) -> None:
@@ -141,6 +144,29 @@ def test_solution_satisfies_the_dynamics(robot: RobotModel, wbc: WholeBodyQP) ->
         result = wbc.solve(state, robot.standing_q, np.zeros(robot.nv), STANCE)
         assert result.ok, result.reason
         np.testing.assert_allclose(_dynamics_residual(robot, state, result), 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("compensated", [True, False])
+def test_the_joints_friction_is_made_up_at_the_reference_velocity(
+    robot: RobotModel, compensated: bool
+) -> None:
+    """M qdd + h + d v^d + f tanh(v^d / v_f) = S^T tau + J^T F on every joint, with the MJCF's
+    damping d and friction f; without the compensation the plain dynamics hold."""
+    config = WBCConfig(joint_friction=compensated)
+    wbc = WholeBodyQP(robot, config)
+    state = _moving_state(robot, 4)
+    v_d = 0.5 * np.random.default_rng(5).standard_normal(robot.nv)
+    result = wbc.solve(state, robot.standing_q, v_d, STANCE)
+    assert result.ok, result.reason
+    joints = v_d[6:]
+    losses = robot.model.damping[6:] * joints + robot.model.friction[6:] * np.tanh(
+        joints / config.friction_velocity_radps
+    )
+    assert np.abs(losses).min() > 1e-3
+    expected = np.zeros(robot.nv)
+    if compensated:
+        expected[6:] = -losses
+    np.testing.assert_allclose(_dynamics_residual(robot, state, result), expected, atol=1e-6)
 
 
 def test_stance_points_do_not_accelerate(robot: RobotModel, wbc: WholeBodyQP) -> None:

@@ -88,6 +88,10 @@ class WBCConfig:
     the QP may unload entirely drifts off the ground under its joint targets).
     foot_normal_world, roller_normal_world: contact normals (world frame, normalised on use).
     torque_limit_scale: fraction of the motors' effort limits the QP may use, in (0, 1].
+    joint_friction: compensate the joints' Coulomb friction and viscous damping (the model's
+    ``friction`` and ``damping``, read from the MJCF) in the dynamics rows, evaluated at the
+    reference velocity: :math:`h_j \mathrel{+}= d_j \dot q^d_j + f_j \tanh(\dot q^d_j / v_f)`,
+    with ``friction_velocity_radps`` as :math:`v_f` (rad/s, m/s for the extender).
     solver: a backend name of :data:`manway.control.qp.SOLVERS` (``daqp``, the default, chosen
     by its p99 and worst-case solve time on recorded walks and transitions: docs/control.md;
     ``proxsuite``, ``piqp``, ``piqp_sparse``, ``osqp``, the paper's); eps_abs (None: the
@@ -117,6 +121,8 @@ class WBCConfig:
     foot_normal_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
     roller_normal_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
     torque_limit_scale: float = 1.0
+    joint_friction: bool = True
+    friction_velocity_radps: float = 0.1
     solver: str = "daqp"
     eps_abs: float | None = None
     eps_rel: float = 0.0
@@ -151,6 +157,8 @@ class WBCConfig:
             raise ConfigError(
                 f"wbc.torque_limit_scale must be in (0, 1]. Got {self.torque_limit_scale!r}"
             )
+        boolean("wbc.joint_friction", self.joint_friction)
+        positive("wbc.friction_velocity_radps", self.friction_velocity_radps)
         integer("wbc.cone_sides", self.cone_sides, minimum=4)
         integer("wbc.max_iter", self.max_iter, minimum=1)
         for name in ("foot_normal_world", "roller_normal_world"):
@@ -273,6 +281,11 @@ class WholeBodyQP:
         self._minus_2w_qdd = -2.0 * w_qdd
         self.effort_limit = config.torque_limit_scale * np.asarray(robot.limits.effort, float)
         self._roller_normal = _unit(config.roller_normal_world)
+        # The joints' losses the drivers must make up, by actuated dof (zero: not compensated).
+        on = 1.0 if config.joint_friction else 0.0
+        self._friction = on * robot.model.friction[6:].copy()
+        self._damping = on * robot.model.damping[6:].copy()
+        self._inverse_friction_velocity = 1.0 / config.friction_velocity_radps
         # (15, 13): contact variables -> world forces of the five points.
         self._force_map = np.zeros((3 * len(CONTACT_POINTS), _N_C))
         self._force_map[: 3 * _N_FEET, : 3 * _N_FEET] = np.eye(3 * _N_FEET)
@@ -286,6 +299,7 @@ class WholeBodyQP:
         stance = np.array([True] * _N_FEET + [False])
         self._assemble(
             np.asarray(robot.standing_q, dtype=float),
+            self._zero_v,
             self._zero_v,
             self._zero_v,
             stance,
@@ -464,7 +478,7 @@ class WholeBodyQP:
         self._force_map[3 * _N_FEET :, -1] = normal
 
         qdd_d = self.desired_acceleration(q, v, q_d, v_d, qdd_ff)
-        self._assemble(q, v, qdd_d, mask, normal)
+        self._assemble(q, v, arrays[3], qdd_d, mask, normal)
         solution = self._backend.solve(self._g, self._K, self._lower, self._upper)
         if not solution.solved:
             return self._fallback(q, mask, f"solver: {solution.status}", solution.iterations)
@@ -517,6 +531,7 @@ class WholeBodyQP:
         self,
         q: np.ndarray,
         v: np.ndarray,
+        v_d: np.ndarray,
         qdd_d: np.ndarray,
         mask: np.ndarray,
         roller_normal: np.ndarray,
@@ -547,6 +562,12 @@ class WholeBodyQP:
         np.multiply(J_c, self._active[:, None], out=self._K_acc)
         lower, n_eq = self._lower, self._n_eq
         np.negative(h, out=lower[:nv])
+        # The joints' friction at the reference velocity, not the measured one: on a noisy
+        # dq its sign would flip from tick to tick on a joint at rest.
+        v_joints = v_d[6:]
+        lower[6:nv] -= self._damping * v_joints + self._friction * np.tanh(
+            v_joints * self._inverse_friction_velocity
+        )
         np.multiply(jdot_v, self._minus_active, out=lower[nv:n_eq])
         self._upper[:n_eq] = lower[:n_eq]
         np.multiply(self._minus_2w_qdd, qdd_d, out=self._g[:nv])
