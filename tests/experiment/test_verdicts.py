@@ -179,10 +179,12 @@ def test_the_main_job_puts_every_stage_s_safety_at_its_top():
     }
     descent = {
         "min_clearance_to_manway_edges_m": 0.011,
+        "min_foot_clearance_to_manway_edges_m": 0.004,
         "failure_reason": None,
     }
     ascent = {
         "min_clearance_to_manway_edges_m": 0.008,
+        "min_foot_clearance_to_manway_edges_m": 0.006,
         "failure_reason": {"code": "fell", "detail": "tilt"},
     }
     top = run_safety({"approach": approach, "descent": descent, "ascent": ascent})
@@ -190,6 +192,7 @@ def test_the_main_job_puts_every_stage_s_safety_at_its_top():
     assert (top["min_h_path_paper"], top["min_h_path_enforced"]) == (0.12, 0.02)
     assert top["fell"] is True
     assert top["min_clearance_to_manway_edges_m"] == 0.008
+    assert top["min_foot_clearance_to_manway_edges_m"] == 0.004
     stopped = run_safety({"approach": {**approach, "fell": True}})
     assert stopped["fell"] is True and stopped["min_clearance_to_manway_edges_m"] is None
     assert run_safety({"approach": approach, "descent": descent})["fell"] is False

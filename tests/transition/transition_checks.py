@@ -148,6 +148,8 @@ def check_tracked(metrics: dict, direction: str) -> None:
     assert metrics["final_feet_on_target_tray"] == ["FL", "FR", "RL", "RR"]
     assert metrics["unplanned_collisions"] == 0, metrics["unplanned_pairs_first_t_s"]
     assert metrics["min_clearance_to_manway_edges_m"] > 0.0
+    # The feet pass the edges (their centres under the plates' top) without touching them.
+    assert metrics["min_foot_clearance_to_manway_edges_m"] > 0.0
     assert metrics["final_base_position_error_m"] < 0.01
     assert metrics["final_base_orientation_error_rad"] < 0.03
     assert max(abs(a) for a in metrics["final_tilt_rad"]) < 0.05

@@ -664,7 +664,8 @@ _WALKS = ("approach", "back_off", "inspect", "walk_to_next", "return_to_start")
 def _tray_safety(records: list[dict[str, Any]], tray: int) -> dict[str, Any]:
     """Tray ``tray``'s safety figures over every stage run on it: its walks' feet on and over
     its manway and their least h_path, a fall, the least clearance to the tray above (below
-    the top) and the transitions' least clearance to the edges of the manways they pass."""
+    the top) and the transitions' least clearances to the edges of the manways they pass, of
+    the body and of the feet."""
     on = [r for r in records if r["tray"] == tray]
     walks = [r["metrics"] for r in on if r["stage"] in _WALKS]
     passes = [r["metrics"] for r in on if r["stage"] in ("descent", "ascent")]
@@ -681,6 +682,9 @@ def _tray_safety(records: list[dict[str, Any]], tray: int) -> dict[str, Any]:
         "min_h_path_enforced": least(walks, "min_h_path_enforced"),
         "min_clearance_to_tray_above_m": least(walks, "min_clearance_to_tray_above_m"),
         "min_clearance_to_manway_edges_m": least(passes, "min_clearance_to_manway_edges_m"),
+        "min_foot_clearance_to_manway_edges_m": least(
+            passes, "min_foot_clearance_to_manway_edges_m"
+        ),
         # Ticks of contact of the world other than the feet's and the roller's (the walks')
         # or than the plan's (the transitions').
         "unplanned_collision_ticks": sum(
@@ -761,7 +765,12 @@ def run_column(
         or bool(job.metrics.get("safe_stop", {}).get("fell")),
     }
     # The least of each clearance over the trays, where a campaign's row reads it.
-    for key in ("min_h_path_paper", "min_h_path_enforced", "min_clearance_to_manway_edges_m"):
+    for key in (
+        "min_h_path_paper",
+        "min_h_path_enforced",
+        "min_clearance_to_manway_edges_m",
+        "min_foot_clearance_to_manway_edges_m",
+    ):
         values = [t[key] for t in trays.values() if t[key] is not None]
         safety[key] = min(values) if values else None
     visited = sorted({r["tray"] for r in job.records} | {job.tray})

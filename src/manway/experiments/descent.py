@@ -967,8 +967,9 @@ def run_safety(metrics: dict[str, Any]) -> dict[str, Any]:
     every attempt of it (``earlier_attempts``; a back-off is a walk by the manway too): the
     walks' feet on and over the manway and their least h_path on both ellipses (the stages
     after them stand at or pass through the hole by plan, checked by their own clearances), a
-    fall in any stage, and the transitions' least clearance to the manway's edges (None if
-    none ran). A campaign and a reader judge the run on these."""
+    fall in any stage, and the transitions' least clearances to the manway's edges, of the
+    body and of the feet passing them (None if none ran). A campaign and a reader judge the
+    run on these."""
     earlier = metrics.get("earlier_attempts", {})
 
     def attempts(name: str) -> list[dict[str, Any]]:
@@ -977,11 +978,11 @@ def run_safety(metrics: dict[str, Any]) -> dict[str, Any]:
     walks = attempts("approach") + attempts("back_off")
     ran = [m for name in (*_STAGES, "back_off") for m in attempts(name)]
     codes = [(stage.get("failure_reason") or {}).get("code") for stage in ran]
-    clearances = [
-        m["min_clearance_to_manway_edges_m"]
-        for name in ("descent", "ascent")
-        for m in attempts(name)
-    ]
+    passes = [m for name in ("descent", "ascent") for m in attempts(name)]
+
+    def least_pass(key: str) -> float | None:
+        values = [m[key] for m in passes if m.get(key) is not None]
+        return min(values) if values else None
 
     def least(key: str) -> float | None:
         values = [w[key] for w in walks if w.get(key) is not None]
@@ -995,7 +996,8 @@ def run_safety(metrics: dict[str, Any]) -> dict[str, Any]:
         "fell": any(bool(stage.get("fell")) for stage in ran)
         or "fell" in codes
         or bool(metrics.get("safe_stop", {}).get("fell")),
-        "min_clearance_to_manway_edges_m": min(clearances) if clearances else None,
+        "min_clearance_to_manway_edges_m": least_pass("min_clearance_to_manway_edges_m"),
+        "min_foot_clearance_to_manway_edges_m": least_pass("min_foot_clearance_to_manway_edges_m"),
     }
 
 

@@ -20,12 +20,15 @@ for a mission that arrives at the plan's start by other means
   see :mod:`manway.transition.tracking`); and the joints' deviation from the plan itself
   (which includes those corrections);
 - ``unplanned_collisions``: ticks with any contact other than a foot or the roller on a tray
-  (robot against robot included), with the pairs seen;
+  (robot against robot included), or with a foot against one of the plates that border the
+  hole from its side or below (its centre under the plate's top: struck against the edge, not
+  set down on the plate), with the pairs seen;
 - ``min_clearance_to_manway_edges_m``: the smallest distance between a robot collision geom
   other than the feet and the roller (trunk, hips, thighs, calves, arm links: what must never
   touch) and the upper tray's plates that border the hole, sampled every
   ``clearance_every_ms``. The feet and the roller stand on those plates, so their distance is
-  zero whenever they do;
+  zero whenever they do; ``min_foot_clearance_to_manway_edges_m``: the feet's least distance
+  to those plates while passing them (a foot's centre under a plate's top), same sampling;
 - ``max_torque_ratio``: the largest |tau| / limit the drivers applied; the duration (simulated
   and wall clock), the time the plan clock waited for touch-downs, the time a caught
   touch-down's contact was late (the clock running on: ``late_touchdown_s``), and the time it
@@ -174,7 +177,13 @@ class TransitionLog:
             },
             capacity,
         )
-        self.clearance = TickRecords({"clearance_t": ((), float), "clearance_m": ((), float)})
+        self.clearance = TickRecords(
+            {
+                "clearance_t": ((), float),
+                "clearance_m": ((), float),
+                "foot_clearance_m": ((), float),
+            }
+        )
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {**self.ticks.arrays(), **self.clearance.arrays()}
@@ -219,7 +228,11 @@ class _TransitionScorer:
             wbc_ok=info.wbc.ok,
         )
         if tick % self.config.clearance_every_ms == 0:
-            log.clearance.append(clearance_t=truth.t, clearance_m=self.scene.clearance())
+            log.clearance.append(
+                clearance_t=truth.t,
+                clearance_m=self.scene.clearance(),
+                foot_clearance_m=self.scene.feet_below_edges_clearance(),
+            )
         if self.progress is not None and tick % 100 == 0:
             plan = self.tracker.plan
             elapsed = self.tracker.index * plan.dt + self._held * self._dt_s
@@ -228,7 +241,7 @@ class _TransitionScorer:
 
     def after_step(self, tick: int, plant: MuJoCoPlant) -> Stop | None:
         log, tracker = self.log, self.tracker
-        pairs = unplanned_contacts(plant)
+        pairs = unplanned_contacts(plant) + self.scene.feet_against_edges()
         log.ticks.amend(
             torque_ratio=float(np.max(np.abs(plant.actuator_force) / plant.effort_limit)),
             unplanned=bool(pairs),
@@ -499,6 +512,7 @@ def transition_metrics(
         "unplanned_collisions": unplanned,
         "unplanned_pairs_first_t_s": result.unplanned_pairs,
         "min_clearance_to_manway_edges_m": float(np.min(a["clearance_m"])),
+        "min_foot_clearance_to_manway_edges_m": float(np.min(a["foot_clearance_m"])),
         "max_torque_ratio": float(np.max(a["torque_ratio"])),
         "qp_failures": int(np.sum(~a["wbc_ok"])),
         "qp_failures_max_consecutive": _longest_run(~a["wbc_ok"]),

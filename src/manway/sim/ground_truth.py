@@ -71,7 +71,11 @@ def unplanned_contacts(plant: MuJoCoPlant) -> list[tuple[str, str]]:
 class SceneTruth:
     """The scene's geometry as the simulator has it: contact points by tray, the plates that
     border the manway of tray ``tray`` (the one the robot walks up to or climbs through), the
-    robot's collision geoms."""
+    robot's collision geoms.
+
+    A foot stands on those plates, so its distance to them is no clearance; but a foot whose
+    centre is below a plate's top is passing its edge (or under it), where the plate may only
+    be missed: :meth:`feet_below_edges_clearance` and :meth:`feet_against_edges` score that."""
 
     def __init__(self, plant: MuJoCoPlant, column: ColumnConfig, tray: int = 0) -> None:
         m = plant.model
@@ -94,6 +98,14 @@ class SceneTruth:
             own_plate = name.startswith(f"tray{tray}_plate")
             if manway is not None and own_plate and _borders(m, g, manway):
                 self.edge_geoms.append(g)
+        # Each edge plate's top (world z): a world box's highest point, from its rotation.
+        self._edge_top_z = []
+        for g in self.edge_geoms:
+            rotation = np.zeros(9)
+            mujoco.mju_quat2Mat(rotation, m.geom_quat[g])
+            extent = np.abs(rotation.reshape(3, 3)[2]) @ m.geom_size[g]
+            self._edge_top_z.append(float(m.geom_pos[g][2] + extent))
+        self._feet = [self.contact_geoms[i] for i in range(len(FEET))]
         robot = robot_body_ids(m)
         robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in robot]
         self.body_geoms = [
@@ -130,6 +142,32 @@ class SceneTruth:
             for e in self.edge_geoms:
                 best = min(best, mujoco.mj_geomDistance(m, d, g, e, cap_m, self._fromto))
         return float(best)
+
+    def feet_below_edges_clearance(self, cap_m: float = 0.3) -> float:
+        """Smallest distance (m, capped at ``cap_m``) from a foot to an edge plate whose top
+        is above the foot's centre (the foot passing the edge, not standing on the plate);
+        negative when penetrating."""
+        m, d = self.plant.model, self.plant.data
+        best = cap_m
+        for g in self._feet:
+            z = d.geom_xpos[g][2]
+            for e, top in zip(self.edge_geoms, self._edge_top_z, strict=True):
+                if z < top:
+                    best = min(best, mujoco.mj_geomDistance(m, d, g, e, cap_m, self._fromto))
+        return float(best)
+
+    def feet_against_edges(self) -> list[tuple[str, str]]:
+        """(foot body, plate) pairs in contact now with the foot's centre below the plate's
+        top: a foot struck against an edge's face or its underside."""
+        m, d = self.plant.model, self.plant.data
+        feet = set(self._feet)
+        top = dict(zip(self.edge_geoms, self._edge_top_z, strict=True))
+        out = []
+        for c in d.contact[: d.ncon]:
+            for foot, plate in ((int(c.geom1), int(c.geom2)), (int(c.geom2), int(c.geom1))):
+                if foot in feet and plate in top and d.geom_xpos[foot][2] < top[plate]:
+                    out.append((m.body(m.geom_bodyid[foot]).name, m.geom(plate).name))
+        return out
 
 
 def _borders(m: mujoco.MjModel, g: int, manway: Manway) -> bool:
