@@ -147,25 +147,30 @@ def test_solution_satisfies_the_dynamics(robot: RobotModel, wbc: WholeBodyQP) ->
 
 
 @pytest.mark.parametrize("compensated", [True, False])
-def test_the_joints_friction_is_made_up_at_the_reference_velocity(
+def test_the_free_limbs_friction_is_made_up_at_the_reference_velocity(
     robot: RobotModel, compensated: bool
 ) -> None:
-    """M qdd + h + d v^d + f tanh(v^d / v_f) = S^T tau + J^T F on every joint, with the MJCF's
-    damping d and friction f; without the compensation the plain dynamics hold."""
+    """M qdd + h + d v^d + f tanh(v^d / v_f) = S^T tau + J^T F on the joints of the limbs off
+    the stance (here FL, RR and the arm), with the MJCF's damping d and friction f; the stance
+    legs' joints and, without the compensation, every joint follow the plain dynamics."""
     config = WBCConfig(joint_friction=compensated)
     wbc = WholeBodyQP(robot, config)
     state = _moving_state(robot, 4)
     v_d = 0.5 * np.random.default_rng(5).standard_normal(robot.nv)
-    result = wbc.solve(state, robot.standing_q, v_d, STANCE)
+    stance = np.array([True, False, False, True, False])  # FR and RL, CONTACT_POINTS order
+    assert CONTACT_POINTS[:4] == ("FR", "FL", "RR", "RL")
+    result = wbc.solve(state, robot.standing_q, v_d, stance)
     assert result.ok, result.reason
     joints = v_d[6:]
     losses = robot.model.damping[6:] * joints + robot.model.friction[6:] * np.tanh(
         joints / config.friction_velocity_radps
     )
     assert np.abs(losses).min() > 1e-3
+    free = np.ones(len(joints), dtype=bool)
+    free[0:3] = free[9:12] = False  # FR's and RL's joints: legs in FEET order, then the arm
     expected = np.zeros(robot.nv)
     if compensated:
-        expected[6:] = -losses
+        expected[6:][free] = -losses[free]
     np.testing.assert_allclose(_dynamics_residual(robot, state, result), expected, atol=1e-6)
 
 

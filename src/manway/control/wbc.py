@@ -88,10 +88,11 @@ class WBCConfig:
     the QP may unload entirely drifts off the ground under its joint targets).
     foot_normal_world, roller_normal_world: contact normals (world frame, normalised on use).
     torque_limit_scale: fraction of the motors' effort limits the QP may use, in (0, 1].
-    joint_friction: compensate the joints' Coulomb friction and viscous damping (the model's
-    ``friction`` and ``damping``, read from the MJCF) in the dynamics rows, evaluated at the
-    reference velocity: :math:`h_j \mathrel{+}= d_j \dot q^d_j + f_j \tanh(\dot q^d_j / v_f)`,
-    with ``friction_velocity_radps`` as :math:`v_f` (rad/s, m/s for the extender).
+    joint_friction: compensate the Coulomb friction and viscous damping (the model's
+    ``friction`` and ``damping``, read from the MJCF) of the limbs off the stance (a swinging
+    leg, the arm while the roller is up) in the dynamics rows, evaluated at the reference
+    velocity: :math:`h_j \mathrel{+}= d_j \dot q^d_j + f_j \tanh(\dot q^d_j / v_f)`, with
+    ``friction_velocity_radps`` as :math:`v_f` (rad/s, m/s for the extender).
     solver: a backend name of :data:`manway.control.qp.SOLVERS` (``daqp``, the default, chosen
     by its p99 and worst-case solve time on recorded walks and transitions: docs/control.md;
     ``proxsuite``, ``piqp``, ``piqp_sparse``, ``osqp``, the paper's); eps_abs (None: the
@@ -281,10 +282,16 @@ class WholeBodyQP:
         self._minus_2w_qdd = -2.0 * w_qdd
         self.effort_limit = config.torque_limit_scale * np.asarray(robot.limits.effort, float)
         self._roller_normal = _unit(config.roller_normal_world)
-        # The joints' losses the drivers must make up, by actuated dof (zero: not compensated).
+        # The joints' losses the drivers must make up, by actuated dof (zero: not compensated),
+        # and the contact point whose limb each joint moves (the arm's: the roller).
         on = 1.0 if config.joint_friction else 0.0
         self._friction = on * robot.model.friction[6:].copy()
         self._damping = on * robot.model.damping[6:].copy()
+        self._free_friction = np.zeros(_N_ACT)
+        self._free_damping = np.zeros(_N_ACT)
+        self._limb = np.array(
+            [FEET.index(j.split("_")[0]) if j in LEG_JOINTS else _N_FEET for j in ACTUATED_JOINTS]
+        )
         self._inverse_friction_velocity = 1.0 / config.friction_velocity_radps
         # (15, 13): contact variables -> world forces of the five points.
         self._force_map = np.zeros((3 * len(CONTACT_POINTS), _N_C))
@@ -562,10 +569,10 @@ class WholeBodyQP:
         np.multiply(J_c, self._active[:, None], out=self._K_acc)
         lower, n_eq = self._lower, self._n_eq
         np.negative(h, out=lower[:nv])
-        # The joints' friction at the reference velocity, not the measured one: on a noisy
-        # dq its sign would flip from tick to tick on a joint at rest.
+        # The free limbs' friction at the reference velocity, not the measured one: on a
+        # noisy dq its sign would flip from tick to tick on a joint at rest.
         v_joints = v_d[6:]
-        lower[6:nv] -= self._damping * v_joints + self._friction * np.tanh(
+        lower[6:nv] -= self._free_damping * v_joints + self._free_friction * np.tanh(
             v_joints * self._inverse_friction_velocity
         )
         np.multiply(jdot_v, self._minus_active, out=lower[nv:n_eq])
@@ -577,6 +584,13 @@ class WholeBodyQP:
         self._mask_key = mask.tobytes()
         self._active[:] = np.append(np.repeat(mask[:_N_FEET], 3), mask[_N_FEET])
         self._minus_active[:] = -self._active
+        # A stance limb's joints turn with the base through its contact, whose forces already
+        # balance their friction: made up there at the plan's velocity, it pushed the base
+        # off the plan wherever the base did not move as planned (a descent's hip 4.2 mm
+        # from the edge, 11.6 without).
+        free = ~mask[self._limb]
+        np.multiply(self._friction, free, out=self._free_friction)
+        np.multiply(self._damping, free, out=self._free_damping)
         rows = slice(self._row_normal, self._row_pyramid)
         self._lower[rows] = np.where(mask, self.config.f_min_n, 0.0)
         self._upper[rows] = np.where(mask, self.config.f_max_n, 0.0)
