@@ -285,8 +285,8 @@ class WholeBodyQP:
         # The joints' losses the drivers must make up, by actuated dof (zero: not compensated),
         # and the contact point whose limb each joint moves (the arm's: the roller).
         on = 1.0 if config.joint_friction else 0.0
-        self._friction = on * robot.model.friction[6:].copy()
-        self._damping = on * robot.model.damping[6:].copy()
+        self._friction = on * robot.model.friction[6:]
+        self._damping = on * robot.model.damping[6:]
         self._free_friction = np.zeros(_N_ACT)
         self._free_damping = np.zeros(_N_ACT)
         self._limb = np.array(
