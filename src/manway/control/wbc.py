@@ -92,7 +92,9 @@ class WBCConfig:
     ``friction`` and ``damping``, read from the MJCF) of the limbs off the stance (a swinging
     leg, the arm while the roller is up) in the dynamics rows, evaluated at the reference
     velocity: :math:`h_j \mathrel{+}= d_j \dot q^d_j + f_j \tanh(\dot q^d_j / v_f)`, with
-    ``friction_velocity_radps`` as :math:`v_f` (rad/s, m/s for the extender).
+    ``friction_velocity_radps`` as :math:`v_f` (rad/s, m/s for the extender). Off by default
+    (the walking controller, tuned without it); the transition tracker turns it on
+    (docs/control.md).
     solver: a backend name of :data:`manway.control.qp.SOLVERS` (``daqp``, the default, chosen
     by its p99 and worst-case solve time on recorded walks and transitions: docs/control.md;
     ``proxsuite``, ``piqp``, ``piqp_sparse``, ``osqp``, the paper's); eps_abs (None: the
@@ -122,7 +124,7 @@ class WBCConfig:
     foot_normal_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
     roller_normal_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
     torque_limit_scale: float = 1.0
-    joint_friction: bool = True
+    joint_friction: bool = False
     friction_velocity_radps: float = 0.1
     solver: str = "daqp"
     eps_abs: float | None = None

@@ -110,7 +110,9 @@ class TrackingConfig:
     """Parameters of :class:`PlanTracker` (validated at construction).
 
     wbc, impedance: the layer-5 controller. The WBC's friction coefficient is the plan's mu
-        (0.6), and its leg gains are 4x the walking ones (swing legs carry the plan's motion).
+        (0.6), its leg gains are 4x the walking ones (swing legs carry the plan's motion), and
+        it makes up the free limbs' joint friction (``joint_friction``: a swinging rear leg
+        lagged 25-47 mrad without, its foot 1 cm off its path at the manway's edge).
     probe_speed_mps: how fast a waiting contact's reference moves down, m/s.
     max_wait_s: longest wait for one touch-down before the tracker gives up, s.
     debounce_ticks: consecutive ticks a contact must be seen touching to count as down.
@@ -138,7 +140,9 @@ class TrackingConfig:
         kg m).
     """
 
-    wbc: WBCConfig = field(default_factory=lambda: WBCConfig(kp_leg=400.0, kd_leg=40.0))
+    wbc: WBCConfig = field(
+        default_factory=lambda: WBCConfig(kp_leg=400.0, kd_leg=40.0, joint_friction=True)
+    )
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
     probe_speed_mps: float = 0.05
     max_wait_s: float = 1.0
