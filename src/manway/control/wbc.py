@@ -286,9 +286,9 @@ class WholeBodyQP:
         self._roller_normal = _unit(config.roller_normal_world)
         # The joints' losses the drivers must make up, by actuated dof (zero: not compensated),
         # and the contact point whose limb each joint moves (the arm's: the roller).
-        on = 1.0 if config.joint_friction else 0.0
-        self._friction = on * robot.model.friction[6:]
-        self._damping = on * robot.model.damping[6:]
+        self._compensate = config.joint_friction
+        self._friction = robot.model.friction[6:].copy()
+        self._damping = robot.model.damping[6:].copy()
         self._free_friction = np.zeros(_N_ACT)
         self._free_damping = np.zeros(_N_ACT)
         self._limb = np.array(
@@ -573,10 +573,11 @@ class WholeBodyQP:
         np.negative(h, out=lower[:nv])
         # The free limbs' friction at the reference velocity, not the measured one: on a
         # noisy dq its sign would flip from tick to tick on a joint at rest.
-        v_joints = v_d[6:]
-        lower[6:nv] -= self._free_damping * v_joints + self._free_friction * np.tanh(
-            v_joints * self._inverse_friction_velocity
-        )
+        if self._compensate:
+            v_joints = v_d[6:]
+            lower[6:nv] -= self._free_damping * v_joints + self._free_friction * np.tanh(
+                v_joints * self._inverse_friction_velocity
+            )
         np.multiply(jdot_v, self._minus_active, out=lower[nv:n_eq])
         self._upper[:n_eq] = lower[:n_eq]
         np.multiply(self._minus_2w_qdd, qdd_d, out=self._g[:nv])

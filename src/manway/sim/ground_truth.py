@@ -106,6 +106,8 @@ class SceneTruth:
             extent = np.abs(rotation.reshape(3, 3)[2]) @ m.geom_size[g]
             self._edge_top_z.append(float(m.geom_pos[g][2] + extent))
         self._feet = [self.contact_geoms[i] for i in range(len(FEET))]
+        self._foot_set = set(self._feet)
+        self._edge_top = dict(zip(self.edge_geoms, self._edge_top_z, strict=True))
         robot = robot_body_ids(m)
         robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in robot]
         self.body_geoms = [
@@ -160,8 +162,7 @@ class SceneTruth:
         """(foot body, plate) pairs in contact now with the foot's centre below the plate's
         top: a foot struck against an edge's face or its underside."""
         m, d = self.plant.model, self.plant.data
-        feet = set(self._feet)
-        top = dict(zip(self.edge_geoms, self._edge_top_z, strict=True))
+        feet, top = self._foot_set, self._edge_top
         out = []
         for c in d.contact[: d.ncon]:
             for foot, plate in ((int(c.geom1), int(c.geom2)), (int(c.geom2), int(c.geom1))):
