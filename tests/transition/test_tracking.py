@@ -8,7 +8,8 @@ import pytest
 from manway.errors import CommandError, ConfigError
 from manway.robot.names import CONTACT_POINTS
 from manway.transition import load_default_plan
-from manway.transition.tracking import PlanTracker, TrackingConfig, limb_corrections
+from manway.transition.limb_steps import limb_corrections
+from manway.transition.tracking import PlanTracker, TrackingConfig
 from manway.types import Observation, RobotState
 
 
@@ -258,12 +259,34 @@ def test_limb_corrections_move_the_frame_by_the_displacement(robot, plan):
     robot.forward(q)
     before = robot.data.oMf[frame].translation.copy()
     d = np.array([0.004, -0.003, -0.005])
-    jacobian = robot.frame_jacobian(q, frame)[:3, joints]
-    (step,) = limb_corrections([jacobian], d[None], damping_m=1e-4)
+    jacobian = robot.frame_jacobian(q, frame)[:3]
+    (step,) = limb_corrections(jacobian[None], np.array([joints]), d[None], damping_m=1e-4)
     q2 = q.copy()
     q2[robot.actuated_q_index[6:9]] += step
     robot.forward(q2)
     np.testing.assert_allclose(robot.data.oMf[frame].translation - before, d, atol=2e-4)
+
+
+def test_limb_corrections_are_the_damped_least_squares_step_of_each_limb():
+    """Against J^T (J J^T + l^2 I)^-1 d on random Jacobians: limbs of 3 and 5 columns in one
+    call (the shorter padded with -1, its padding's steps 0), a Jacobian of rank 1 (a
+    stretched limb: only the damping keeps its step bounded), and no rows at all."""
+    rng = np.random.default_rng(7)
+    nv, damping = 12, 0.01
+    jacobians = rng.normal(size=(3, 3, nv))
+    jacobians[2] = np.outer(rng.normal(size=3), rng.normal(size=nv))
+    columns = np.array([[6, 7, 8, -1, -1], [1, 3, 5, 9, 11], [0, 2, 4, -1, -1]])
+    d = rng.normal(scale=0.01, size=(3, 3))
+    steps = limb_corrections(jacobians, columns, d, damping)
+    for i, cols in enumerate(columns):
+        limb = cols[cols >= 0]
+        j = jacobians[i][:, limb]
+        expected = j.T @ np.linalg.solve(j @ j.T + damping**2 * np.eye(3), d[i])
+        np.testing.assert_allclose(steps[i, : limb.size], expected, rtol=1e-10, atol=1e-14)
+        assert np.all(steps[i, limb.size :] == 0.0)
+    # The stretched limb's step stays below |d| / (2 l), the damped bound.
+    assert np.linalg.norm(steps[2]) <= np.linalg.norm(d[2]) / (2 * damping) + 1e-12
+    assert limb_corrections(jacobians[:0], columns[:0], d[:0], damping).shape == (0, 5)
 
 
 def test_a_non_finite_measurement_gives_a_finite_command_and_is_forgotten(robot, plan):

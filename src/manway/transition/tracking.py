@@ -78,7 +78,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -91,10 +90,11 @@ from manway.errors import CommandError, ConfigError, SolveError
 from manway.robot import RobotModel
 from manway.robot.names import CONTACT_POINTS, FEET, ROLLER
 from manway.transition.config import TransitionConfig
+from manway.transition.limb_steps import limb_corrections
 from manway.transition.plan_file import TransitionPlan
 from manway.types import MotorCommand, Observation, RobotState
 
-__all__ = ["PlanTracker", "TrackerTick", "TrackingConfig", "limb_corrections"]
+__all__ = ["PlanTracker", "TrackerTick", "TrackingConfig"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _N = len(CONTACT_POINTS)
@@ -190,22 +190,6 @@ class TrackerTick:
     late: tuple[str, ...] = ()
 
 
-def limb_corrections(
-    jacobians: Sequence[np.ndarray], displacements_world: np.ndarray, damping_m: float
-) -> list[np.ndarray]:
-    r"""Joint steps that move points by ``displacements_world`` (k, 3) m, to first order.
-
-    ``jacobians[i]`` (3, n_i): point i's world-frame velocity Jacobian restricted to its limb's
-    n_i joints (base and other limbs held). Damped least squares, one 3 x 3 system per point
-    (solved as one batch): :math:`\delta_i = J_i^\top (J_i J_i^\top + \lambda^2 I)^{-1} d_i`.
-    The tracker re-solves them every tick from the plan's q, so the first-order error does not
-    accumulate.
-    """
-    grams = np.stack([j @ j.T for j in jacobians]) + damping_m**2 * np.eye(3)
-    weights = np.linalg.solve(grams, np.asarray(displacements_world)[..., None])[..., 0]
-    return [j.T @ w for j, w in zip(jacobians, weights, strict=True)]
-
-
 def _limb_joints(robot: RobotModel, frame_id: int) -> list[int]:
     """Ids of the 1-DoF joints between the trunk and a frame (its limb)."""
     model = robot.model
@@ -267,6 +251,16 @@ class PlanTracker:
         joints = [_limb_joints(robot, f) for f in self._frames]
         self._limbs = [np.array([robot.model.joints[j].idx_v for j in js]) for js in joints]
         self._limb_q = [np.array([robot.model.joints[j].idx_q for j in js]) for js in joints]
+        # The compiled corrections' inputs: each point's limb columns padded with -1, and room
+        # for two rows a point (a latched or probed correction, and a world-frame hold).
+        longest = max(len(limb) for limb in self._limbs)
+        self._columns = np.full((_N, longest), -1, dtype=np.int64)
+        for c, limb in enumerate(self._limbs):
+            self._columns[c, : len(limb)] = limb
+        self._row_jacobians = np.zeros((2 * _N, 3, robot.nv))
+        self._row_targets = np.zeros((2 * _N, 3))
+        # Compiled (or loaded from numba's cache) here, not on the first tick that needs it.
+        limb_corrections(self._row_jacobians, self._columns[[0] * 2 * _N], self._row_targets, 1.0)
         self._decay = math.exp(-plan.dt / config.release_tau_s)
         self._max_wait_ticks = int(math.ceil(config.max_wait_s / plan.dt))
         self._settle_ticks = int(round(config.settle_s / plan.dt))
@@ -534,29 +528,38 @@ class PlanTracker:
             pin.updateFramePlacements(model, data)
             # T_d T_m^-1: the measured base carried onto the planned one.
             onto_plan = pin.XYZQUATToSE3(q_d[:7]) * pin.XYZQUATToSE3(q_measured[:7]).inverse()
-            jacobians, targets = [], []
+            jacobians, targets = self._row_jacobians, self._row_targets
+            rows: list[int] = []
             for c in indices.tolist():
                 frame = self._frames[c]
                 point = data.oMf[frame].translation
-                jacobian = pin.getFrameJacobian(model, data, frame, _LWA)[:3, self._limbs[c]]
+                jacobian = pin.getFrameJacobian(model, data, frame, _LWA)[:3]
                 if corrected[c]:
-                    target = np.array([0.0, 0.0, -self._probe[c]])
+                    target = targets[len(rows)]
+                    target[:] = (0.0, 0.0, -self._probe[c])
                     if latched[c]:
                         target += self._latch[c] - point
                         if c == _ROLLER:
                             # It rolls and slides: only its height is held.
                             target[:2] = 0.0
-                    jacobians.append(jacobian)
-                    targets.append(target)
+                    jacobians[len(rows)] = jacobian
+                    rows.append(c)
                 if held[c]:
-                    jacobians.append(jacobian)
-                    targets.append(onto_plan.act(point) - point)
-            steps = iter(limb_corrections(jacobians, np.array(targets), self.config.damping_m))
+                    targets[len(rows)] = onto_plan.act(point) - point
+                    jacobians[len(rows)] = jacobian
+                    rows.append(c)
+            k = len(rows)
+            steps = iter(
+                limb_corrections(
+                    jacobians[:k], self._columns[rows], targets[:k], self.config.damping_m
+                ).tolist()
+            )
             for c in indices.tolist():
+                n = len(self._limbs[c])
                 if corrected[c]:
-                    self._correction[c] = next(steps)
+                    self._correction[c] = np.array(next(steps)[:n])
                 if held[c]:
-                    q_d[self._limb_q[c]] += next(steps)
+                    q_d[self._limb_q[c]] += next(steps)[:n]
         for c in range(_N):
             if not corrected[c]:
                 self._correction[c] *= self._decay
