@@ -146,15 +146,19 @@ def test_solution_satisfies_the_dynamics(robot: RobotModel, wbc: WholeBodyQP) ->
         np.testing.assert_allclose(_dynamics_residual(robot, state, result), 0.0, atol=1e-6)
 
 
+@pytest.mark.parametrize("switched", [False, True])
 @pytest.mark.parametrize("compensated", [True, False])
 def test_the_free_limbs_friction_is_made_up_at_the_reference_velocity(
-    robot: RobotModel, compensated: bool
+    robot: RobotModel, compensated: bool, switched: bool
 ) -> None:
     """M qdd + h + d v^d + f tanh(v^d / v_f) = S^T tau + J^T F on the joints of the limbs off
     the stance (here FL, RR and the arm), with the MJCF's damping d and friction f; the stance
-    legs' joints and, without the compensation, every joint follow the plain dynamics."""
-    config = WBCConfig(joint_friction=compensated)
+    legs' joints and, without the compensation, every joint follow the plain dynamics. The
+    same when the QP's switch is set after construction (as the gather does)."""
+    config = WBCConfig(joint_friction=compensated != switched)
     wbc = WholeBodyQP(robot, config)
+    if switched:
+        wbc.joint_friction = compensated
     state = _moving_state(robot, 4)
     v_d = 0.5 * np.random.default_rng(5).standard_normal(robot.nv)
     stance = np.array([True, False, False, True, False])  # FR and RL, CONTACT_POINTS order

@@ -106,6 +106,30 @@ def test_on_a_tray_as_slippery_as_the_controllers_plan_for_the_main_job_succeeds
         assert stage["min_clearance_to_manway_edges_m"] > 0.0
 
 
+@pytest.mark.slow
+def test_under_a_payload_at_the_rear_the_gather_puts_the_feet_where_the_plan_starts(tmp_path):
+    """A 2.85 kg payload behind the trunk's centre, its centre of mass 1.8 cm back and 1.6 cm
+    low, and joints with 10 % more friction and damping (a campaign's scene whose gather
+    failed three times: a rear foot 3.0-3.2 cm from its target). The trunk sags 1.7 cm, and
+    each rear foot steps 10 cm forward. With the swinging legs' joint friction made up, the
+    feet end within 1.5 cm of the plan's first stance (measured 1.0 and 1.5 cm at the rear);
+    without it, 2.1 and 2.4 cm."""
+    config = load_experiment(EXPERIMENT, ["approach.output.video=false", "climb_back=false"])
+    assert config.gather.joint_friction
+    physics = PhysicsConfig(
+        payload_kg=2.85,
+        payload_position_m=(-0.07, -0.016, 0.002),
+        base_com_offset_m=(-0.018, -0.007, -0.016),
+        joint_friction_scale=1.1,
+        joint_damping_scale=1.1,
+    )
+    result = run_perturbed(config, PlantPerturbation(physics, (), TRAY_SPACING_M), tmp_path)
+    gather = result.metrics["gather"]
+    assert result.success, result.failure_reason
+    assert gather["success"] and result.metrics["recoveries"]["back_off"] == 0
+    assert max(gather["foot_error_m"].values()) <= 0.015, gather["foot_error_m"]
+
+
 def test_configuration_errors_are_named():
     with pytest.raises(ConfigError, match="descent.direction"):
         load_experiment(EXPERIMENT, ["descent.direction='up'"])

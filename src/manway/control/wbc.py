@@ -235,6 +235,8 @@ class WholeBodyQP:
         failures: number of fallbacks taken since construction or :meth:`reset`.
         consecutive_failures: fallbacks since the last solved tick.
         effort_limit: the torque bound used, (17,) N m / N.
+        joint_friction: whether the free limbs' joint friction and damping are made up; starts
+            at ``config.joint_friction``, and a stage may switch it (the descent's gather).
     """
 
     def __init__(self, robot: RobotModel, config: WBCConfig = WBCConfig()) -> None:
@@ -286,7 +288,7 @@ class WholeBodyQP:
         self._roller_normal = _unit(config.roller_normal_world)
         # The joints' losses the drivers must make up, by actuated dof (zero: not compensated),
         # and the contact point whose limb each joint moves (the arm's: the roller).
-        self._compensate = config.joint_friction
+        self.joint_friction = config.joint_friction
         self._friction = robot.model.friction[6:].copy()
         self._damping = robot.model.damping[6:].copy()
         self._free_friction = np.zeros(_N_ACT)
@@ -573,7 +575,7 @@ class WholeBodyQP:
         np.negative(h, out=lower[:nv])
         # The free limbs' friction at the reference velocity, not the measured one: on a
         # noisy dq its sign would flip from tick to tick on a joint at rest.
-        if self._compensate:
+        if self.joint_friction:
             v_joints = v_d[6:]
             lower[6:nv] -= self._free_damping * v_joints + self._free_friction * np.tanh(
                 v_joints * self._inverse_friction_velocity

@@ -122,16 +122,25 @@ class GatherConfig:
         this far (horizontally) from the plan's first base position, m: a gather only re-places
         the feet.
     settle_s: the descent holds the plan's first pose this long before its clock starts, s.
+    joint_friction: the walking QP makes up the swinging legs' joint friction and damping
+        while the gather re-places the feet (as the transitions' does; walking's own setting
+        comes back after it). Without, a swinging rear leg lagged its 10 cm step and the foot
+        landed up to 3.1 cm short of its target (docs/descent.md).
     """
 
     timeout_s: float = 12.0
     max_foot_error_m: float = 0.03
     max_start_offset_m: float = 0.05
     settle_s: float = 1.0
+    joint_friction: bool = True
 
     def __post_init__(self) -> None:
         for name in ("max_foot_error_m", "max_start_offset_m", "settle_s"):
             positive(f"gather.{name}", getattr(self, name))
+        if not isinstance(self.joint_friction, bool):
+            raise ConfigError(
+                f"gather.joint_friction must be true or false. Got {self.joint_friction!r}"
+            )
         # At least one control tick: a gather that cannot run a tick cannot place a foot.
         in_range("gather.timeout_s", self.timeout_s, _TICK_S, math.inf, "s")
 
@@ -435,14 +444,21 @@ def _gather(
     end = _GatherEnd(crawl)
     clipped = (plant.clipped_ticks, controller.impedance.clipped_ticks)
     wall = time.perf_counter()
-    loop = simulate(
-        plant,
-        policy,
-        sensing,
-        int(round(spec.timeout_s / plant.config.control_dt_s)),
-        hooks=(FallMonitor(ground_z_m=ground_z_m), end, estimation, run_log, watch),
-        recorder=recorder,
+    walking_friction, controller.wbc.joint_friction = (
+        controller.wbc.joint_friction,
+        spec.joint_friction,
     )
+    try:
+        loop = simulate(
+            plant,
+            policy,
+            sensing,
+            int(round(spec.timeout_s / plant.config.control_dt_s)),
+            hooks=(FallMonitor(ground_z_m=ground_z_m), end, estimation, run_log, watch),
+            recorder=recorder,
+        )
+    finally:
+        controller.wbc.joint_friction = walking_friction
     state = plant.state()
     feet = robot.foot_positions(state.q)
     metrics = gather_metrics(
