@@ -85,7 +85,7 @@ from manway.transition.library import plan_for_spacing
 from manway.transition.placement import place_plan
 from manway.transition.plan_file import TransitionPlan, load_plan
 from manway.types import Observation
-from manway.validation import in_range, integer, positive
+from manway.validation import boolean, in_range, integer, positive
 
 __all__ = [
     "DescentConfig",
@@ -137,10 +137,9 @@ class GatherConfig:
     def __post_init__(self) -> None:
         for name in ("max_foot_error_m", "max_start_offset_m", "settle_s"):
             positive(f"gather.{name}", getattr(self, name))
-        if not isinstance(self.joint_friction, bool):
-            raise ConfigError(
-                f"gather.joint_friction must be true or false. Got {self.joint_friction!r}"
-            )
+        object.__setattr__(
+            self, "joint_friction", boolean("gather.joint_friction", self.joint_friction)
+        )
         # At least one control tick: a gather that cannot run a tick cannot place a foot.
         in_range("gather.timeout_s", self.timeout_s, _TICK_S, math.inf, "s")
 
@@ -444,10 +443,8 @@ def _gather(
     end = _GatherEnd(crawl)
     clipped = (plant.clipped_ticks, controller.impedance.clipped_ticks)
     wall = time.perf_counter()
-    walking_friction, controller.wbc.joint_friction = (
-        controller.wbc.joint_friction,
-        spec.joint_friction,
-    )
+    walking_friction = controller.wbc.joint_friction
+    controller.wbc.joint_friction = spec.joint_friction
     try:
         loop = simulate(
             plant,
